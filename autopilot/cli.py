@@ -13,7 +13,7 @@ import logging
 import sys
 
 SUBCOMMANDS: dict[str, tuple[str, str]] = {
-    "run": ("autopilot.service_cli", "run the companion service (the daemon)"),
+    "run": ("autopilot.service.cli", "run the companion service (the daemon)"),
     "sim": ("sim.sitl.cli", "run the SITL vehicle: a simulated ArduSub vehicle on UDP"),
     "demo": ("sim.demo", "SITL vehicle + service + telemetry end to end, then a report"),
     "compare": ("sim.study", "the paper's comparison study: metrics table, JSON, plots"),

@@ -11,10 +11,10 @@ from autopilot.allocation import load_allocator
 from autopilot.cli import main
 from autopilot.config import ConfigError
 from autopilot.guidance import paper_circle
-from autopilot.mission import Mission
-from autopilot.output import ManualControlOutput
-from autopilot.service_config import load_service_config
-from autopilot.vehicle_clock import VehicleClock
+from autopilot.core.mission import Mission
+from autopilot.core.output import ManualControlOutput
+from autopilot.service.config import load_service_config
+from autopilot.service.vehicle_clock import VehicleClock
 from sim.noise import NoiseModel
 from sim.sitl.vehicle import SitlConfig
 

@@ -11,7 +11,7 @@ import pytest
 from autopilot.guidance import load_path
 from autopilot.guidance.paths import Circle, StraightLine
 from autopilot.guidance.waypoints import WaypointPath
-from autopilot.mission import Mission
+from autopilot.core.mission import Mission
 
 
 def paper_circle() -> Circle:

@@ -15,7 +15,7 @@ import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from autopilot.allocation import AllocationConfig, Allocator, MixerInputs, load_allocator
-from autopilot.output import (
+from autopilot.core.output import (
     ManualControlOutput,
     PassthroughOutput,
     RcOverrideOutput,

@@ -1,6 +1,6 @@
 """The watchdog: each failsafe cause raises at once and clears only when its cause is gone."""
 
-from autopilot.safety import FailsafeCause, Geofence, Watchdog
+from autopilot.core.safety import FailsafeCause, Geofence, Watchdog
 
 OK = dict(estimate_valid=True, output_finite=True, position=(0.0, 0.0))
 

@@ -12,8 +12,8 @@ import time
 
 import pytest
 
-from autopilot.service import CompanionService, Phase
-from autopilot.service_config import load_service_config
+from autopilot.service.app import CompanionService, Phase
+from autopilot.service.config import load_service_config
 from autopilot.telemetry.view import TelemetrySubscriber, send_command
 from sim.processes import free_tcp_port
 

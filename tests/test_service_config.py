@@ -14,7 +14,7 @@ import pytest
 from autopilot import service_cli
 from autopilot.config import ConfigError, config_dir
 from autopilot.link.commands import ArduSubMode
-from autopilot.service_config import load_service_config
+from autopilot.service.config import load_service_config
 
 KEY_HEX = "c3" * 32
 

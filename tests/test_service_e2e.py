@@ -516,7 +516,7 @@ def test_signed_link_unsigned_injector_cannot_move_vehicle(tmp_path: Path) -> No
 SLOW_CYCLE_SCRIPT = """
 import asyncio, sys, time
 from autopilot.service import CompanionService
-from autopilot.service_config import load_service_config
+from autopilot.service.config import load_service_config
 
 cfg = load_service_config(overrides={"recording.directory": "", "telemetry.enabled": False,
                                      "mavlink.url": "udpout:127.0.0.1:%d"})

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from autopilot.vehicle_clock import VehicleClock
+from autopilot.service.vehicle_clock import VehicleClock
 
 
 @pytest.mark.parametrize("speed", [1.0, 5.0, 10.0])

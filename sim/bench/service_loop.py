@@ -56,9 +56,9 @@ from autopilot.control.registry import build_controller
 from autopilot.estimation import StateEstimator
 from autopilot.guidance import load_path
 from autopilot.link.decode import decode_measurements
-from autopilot.mission import Mission
-from autopilot.output import build_output
-from autopilot.service_config import load_service_config
+from autopilot.core.mission import Mission
+from autopilot.core.output import build_output
+from autopilot.service.config import load_service_config
 from autopilot.telemetry.schema import StateSample, encode_state
 from sim.bench import Case
 from sim.processes import stop_popen

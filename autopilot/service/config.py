@@ -18,14 +18,14 @@ from autopilot.guidance import load_path
 from autopilot.link.commands import ArduSubMode
 from autopilot.link.encode import OUTPUTS
 from autopilot.link.transport import LinkSettings
-from autopilot.safety import Geofence
+from autopilot.core.safety import Geofence
 from autopilot.telemetry.publisher import TelemetrySettings
 from autopilot.vehicle import VehicleModel, load_vehicle
 
 
 @dataclass(frozen=True)
 class OutputConfig:
-    """Section ``output``: the stage kind (``autopilot.output.OUTPUT_STAGES``), ArduSub's pilot
+    """Section ``output``: the stage kind (``autopilot.core.output.OUTPUT_STAGES``), ArduSub's pilot
     gain (MANUAL_CONTROL only, in (0, 1]), the RC channels of passthrough, the flight mode to
     request, and whether to arm at start / disarm on exit."""
 

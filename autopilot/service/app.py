@@ -11,7 +11,7 @@ deadline comes from the fitted :class:`VehicleClock`, so a SITL vehicle running 
 time gives the same cycles. Missed deadlines are skipped and counted as overruns. The watchdog's
 timeouts are in local (monotonic) time: a dead vehicle's clock stops, ours does not.
 
-Safety: the watchdog (:mod:`autopilot.safety`) forces neutral thrust at once on stale state, an
+Safety: the watchdog (:mod:`autopilot.core.safety`) forces neutral thrust at once on stale state, an
 invalid estimate, a non-finite command, a geofence breach or a lost link, reports it on MAVLink
 (STATUSTEXT) and Zenoh (event + status), and re-engages (controller reset, soft start again)
 only when every cause is gone; the geofence latches until ``clear_geofence()`` (SIGUSR1 in
@@ -36,23 +36,23 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from autopilot.allocation import load_allocator
 from autopilot.control.registry import build_controller
-from autopilot.cycle_log import CycleLog
+from autopilot.service.cycle_log import CycleLog
 from autopilot.estimation import Outcome, StateEstimator
 from autopilot.guidance import load_path
 from autopilot.link import commands
 from autopilot.link.decode import VehicleStatus, decode_heartbeat, decode_measurements
 from autopilot.link.tlog import TlogWriter
 from autopilot.link.transport import MavlinkEndpoint
-from autopilot.mission import Mission
-from autopilot.output import Setpoint, build_output
-from autopilot.safety import FailsafeCause, Transition, Watchdog
-from autopilot.service_config import ServiceConfig
+from autopilot.core.mission import Mission
+from autopilot.core.output import Setpoint, build_output
+from autopilot.core.safety import FailsafeCause, Transition, Watchdog
+from autopilot.service.config import ServiceConfig
 from autopilot.state import Estimate, NonFiniteInputError
 from autopilot.telemetry.publisher import TelemetryPublisher
 from autopilot.telemetry.schema import EventSample, StateSample, StatusSample
 from autopilot.vehicle.model import wrap_angle
-from autopilot.vehicle_clock import VehicleClock
-from autopilot.waker import DeadlineWaker
+from autopilot.service.vehicle_clock import VehicleClock
+from autopilot.service.waker import DeadlineWaker
 
 log = logging.getLogger(__name__)
 

@@ -15,7 +15,7 @@ import time
 from pathlib import Path
 
 from autopilot.config import ConfigError
-from autopilot.service_config import load_service_config
+from autopilot.service.config import load_service_config
 
 log = logging.getLogger("autopilot.service")
 
