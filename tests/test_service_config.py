@@ -11,7 +11,7 @@ from typing import Any
 
 import pytest
 
-from autopilot import service_cli
+from autopilot.service import cli as service_cli
 from autopilot.config import ConfigError, config_dir
 from autopilot.link.commands import ArduSubMode
 from autopilot.service.config import load_service_config
