@@ -1,24 +1,29 @@
-"""The offline closed loop: plant, (noise, estimator,) guidance and controller, without sockets.
+"""The offline closed loop: the plant and its sensors around the autopilot core, without sockets.
 
-One step k at ``t_k = k dt`` (s, from engage):
+Every run flies :class:`autopilot.core.Autopilot`, the same object the service flies; only the
+vehicle around it is simulated. One step k at ``t_k = k dt`` (s, from engage):
 
-1. the controller's view of the vehicle: the true state (noiseless run), or the noisy sensor
-   sample ``z_k`` (``sim/noise.py``) used raw, or an estimator fed ``z_k``'s measurements and the
-   torque applied over the last step;
-2. the reference ``path.sample(t_k)`` (NED pose and its derivatives);
-3. ``controller.step(estimate, reference, dt) -> Command(V_c, tau, internals)``;
-4. the plant, ``x_{k+1} = model.rk4_step(x_k, tau_k, dt)`` with tau held over the step (zero-order
-   hold, as a thruster set point is), plus the process noise ``w_k`` when noise is on.
+1. the sensors: the true state (noiseless run, ``observe_state``), the noisy sample ``z_k``
+   (``sim/noise.py``) handed over raw, or ``z_k``'s measurements fused by the core's estimator;
+   with a ``schedule`` (``sim.schedule``) the estimator gets instead what the service would
+   receive: the MAVLink streams at their rates, at the messages' field resolution;
+2. ``autopilot.step(t_k, dt)``: estimate, mission reference, law, output model. The output model
+   is the paper's ideal actuator (the achieved wrench is the command) unless the setup gives a
+   vehicle's allocation and ArduSub output stage (``autopilot.core.output.AllocatedOutput``),
+   whose achieved wrench then feeds the law's anti-windup and the estimator, as live;
+3. the plant, ``x_{k+1} = model.rk4_step(x_k, tau_k, dt)`` with the achieved wrench held over the
+   step (zero-order hold, as a thruster set point is), plus the process noise ``w_k`` when on.
 
 The log has ``n = round(duration / dt) + 1`` samples, ``t = 0 .. duration``. A batch of N
-vehicles (``initial_state`` of shape ``(N, 6)``) runs in one call, since the laws, the model and
-the noise all take a leading vehicle axis; ``StackedPath`` gives each vehicle its own path.
-Everything random comes from ``numpy.random.default_rng(seed)``: the same arguments give the same
-log, bit for bit.
+vehicles (``initial_state`` of shape ``(N, 6)``, ideal actuator, no estimator) runs in one call,
+since the laws, the model and the noise all take a leading vehicle axis; ``StackedPath`` gives
+each vehicle its own path. Everything random comes from ``numpy.random.default_rng(seed)``: the
+same arguments give the same log, bit for bit.
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Protocol
@@ -26,16 +31,24 @@ from typing import Protocol
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from autopilot.estimation.measurements import Measurement
-from autopilot.state import Command, Estimate, Reference
+from autopilot.core.autopilot import Autopilot, Controller
+from autopilot.core.mission import Mission
+from autopilot.core.modes import Mode
+from autopilot.core.output import IdealActuator, OutputModel
+from autopilot.estimation import StateEstimator
+from autopilot.state import Estimate, Reference
 from autopilot.vehicle.model import VehicleModel
 from sim.metrics import DEFAULT_SETTLE_S, RunMetrics, compute_metrics
 from sim.noise import NoiseModel, make_rng, measured_state, process_noise, sensor_measurements
+from sim.schedule import MeasurementSchedule
 
 Array = NDArray[np.float64]
 
 ProgressCallback = Callable[[int, int], None]
 """Called as ``progress(steps_done, steps_total)`` during a run (about every 1 % of the steps)."""
+
+__all__ = ["Controller", "ProgressCallback", "RunLog", "RunSetup", "SimulationError", "StackedPath",
+           "Trajectory", "run_closed_loop", "run_many"]
 
 
 class Trajectory(Protocol):
@@ -44,40 +57,6 @@ class Trajectory(Protocol):
 
     def sample(self, t: float) -> Reference:
         """The NED reference pose and its first two time derivatives at t (s)."""
-        ...
-
-
-class Controller(Protocol):
-    """The hybrid controller interface of ``autopilot.control`` (``build_controller``)."""
-
-    def reset(self) -> None:
-        """Forget the law's state: the next step is engage."""
-        ...
-
-    def step(self, estimate: Estimate, reference: Reference, dt: float,
-             achieved_tau: Array | None = None) -> Command:
-        """V_c (body FRD, m/s, m/s, rad/s) and tau (body FRD, N, N, N m) after ``dt`` s."""
-        ...
-
-
-class Estimator(Protocol):
-    """What the runner needs of a state estimator, one vehicle (``autopilot.estimation.StateEstimator``).
-
-    Per step at t_k the runner ``add``s the sensor measurements stamped t_k, asks
-    ``estimate_at(t_k)`` for the controller's estimate, and after the law has run tells it the body
-    wrench held from t_k on with ``set_input(tau_k, t_k)`` (the EKF's process input).
-    """
-
-    def set_input(self, tau: ArrayLike, t: float) -> bool:
-        """The body FRD wrench (N, N, N m) applied from time t (s) on."""
-        ...
-
-    def add(self, measurement: Measurement) -> object:
-        """Fuse one time-stamped measurement."""
-        ...
-
-    def estimate_at(self, t: float) -> Estimate:
-        """The estimate (NED pose, body FRD velocity) predicted to time t (s)."""
         ...
 
 
@@ -93,6 +72,11 @@ class StackedPath:
     """
 
     paths: tuple[Trajectory, ...]
+
+    @property
+    def duration(self) -> float:
+        """The shortest path's duration (s; ``inf`` when every path is endless)."""
+        return min((float(getattr(p, "duration", math.inf)) for p in self.paths), default=math.inf)
 
     def sample(self, t: float) -> Reference:
         """Every path's NED reference at t (s), stacked on a leading vehicle axis."""
@@ -147,31 +131,39 @@ class RunLog:
 
 @dataclass(frozen=True)
 class RunSetup:
-    """One closed loop of a ``run_many`` call: see ``run_closed_loop`` for the fields' meaning."""
+    """One closed loop of a ``run_many`` call: see ``run_closed_loop`` for the fields' meaning.
+
+    ``output``: the core's output model (default the paper's ideal actuator); ``schedule``: the
+    service's measurement schedule (stream rates, MAVLink field resolution) to feed the estimator
+    with, instead of the paper's every-step sensors."""
 
     controller: Controller
     path: Trajectory
     initial_state: ArrayLike | None = None
-    estimator: Estimator | Sequence[Estimator] | None = None
+    estimator: StateEstimator | Sequence[StateEstimator] | None = None
     noise: NoiseModel | None = None
     seed: int = 0
+    output: OutputModel | None = None
+    schedule: MeasurementSchedule | None = None
 
 
 def run_closed_loop(model: VehicleModel, controller: Controller, path: Trajectory, duration: float,
                     dt: float, initial_state: ArrayLike | None = None,
-                    estimator: Estimator | Sequence[Estimator] | None = None,
+                    estimator: StateEstimator | Sequence[StateEstimator] | None = None,
                     noise: NoiseModel | None = None, seed: int = 0,
-                    progress: ProgressCallback | None = None) -> RunLog:
+                    progress: ProgressCallback | None = None, output: OutputModel | None = None,
+                    schedule: MeasurementSchedule | None = None) -> RunLog:
     """Fly ``controller`` along ``path`` for ``duration`` s at step ``dt`` s; return the log.
 
     ``initial_state``: ``(6,)`` or ``(N, 6)`` for a batch (default: at rest at the NED origin,
     heading north, as in the paper). ``noise``: process noise on the plant and noisy sensors (paper
     §4.3); without an ``estimator`` the controller gets the raw sensor sample (``nu_dot`` None, so
-    the law uses its own configured acceleration source), with one it gets the estimator's output
-    (one estimator per vehicle). Without noise the controller sees the true state. The controller
-    is ``reset()`` first, so a run never inherits another's state. ``seed`` seeds the noise.
+    the law uses its own configured acceleration source), with one it gets the estimator's output.
+    Without noise the controller sees the true state (or, with a ``schedule``, the estimator is fed
+    the service's MAVLink streams of the true state). The core is built afresh, so a run never
+    inherits another's state. ``seed`` seeds the noise.
     """
-    setup = RunSetup(controller, path, initial_state, estimator, noise, seed)
+    setup = RunSetup(controller, path, initial_state, estimator, noise, seed, output, schedule)
     return run_many(model, [setup], duration, dt, progress)[0]
 
 
@@ -187,21 +179,14 @@ def run_many(model: VehicleModel, setups: Sequence[RunSetup], duration: float, d
     if not setups:
         raise ValueError("run_many needs at least one setup")
     n = round(duration / dt) + 1
-    loops = [_Loop(s, n) for s in setups]
+    samplers: dict[tuple[int, int | None], _SharedSample] = {}
+    loops = [_Loop(s, n, samplers) for s in setups]
     t_log = np.arange(n) * dt
     every = max(1, n // 100)
     for k in range(n):
         t = float(t_log[k])
-        sampled: dict[int, Reference] = {}
-        widened: dict[tuple[int, int | None], Reference] = {}
         for loop in loops:
-            key = (id(loop.setup.path), loop.batch)
-            if key not in widened:
-                if key[0] not in sampled:
-                    sampled[key[0]] = loop.setup.path.sample(t)
-                ref = sampled[key[0]]
-                widened[key] = ref if loop.batch is None else _broadcast_reference(ref, loop.batch)
-            loop.control(k, t, widened[key], dt)
+            loop.control(k, t, dt)
         if k + 1 < n:
             x = np.concatenate([loop.x.reshape(-1, 6) for loop in loops])
             tau = np.concatenate([loop.tau.reshape(-1, 3) for loop in loops])
@@ -215,23 +200,62 @@ def run_many(model: VehicleModel, setups: Sequence[RunSetup], duration: float, d
     return [loop.log(t_log) for loop in loops]
 
 
-class _Loop:
-    """The running state of one setup inside ``run_many`` (private; its arrays are the log)."""
+class _SharedSample:
+    """A path sampled once per step for every loop that flies it, widened to a batch's shape."""
 
-    def __init__(self, setup: RunSetup, n: int) -> None:
+    def __init__(self, path: Trajectory, batch: int | None) -> None:
+        self.path = path
+        self.batch = batch
+        self.duration = float(getattr(path, "duration", math.inf))
+        self._t: float | None = None
+        self._ref: Reference | None = None
+
+    def sample(self, t: float) -> Reference:
+        """The path's NED reference at t (s), ``(batch, 3)`` arrays for a batch."""
+        if self._ref is None or self._t != t:
+            ref = self.path.sample(t)
+            self._ref = ref if self.batch is None else _broadcast_reference(ref, self.batch)
+            self._t = t
+        return self._ref
+
+
+class _Loop:
+    """The running state of one setup inside ``run_many``: the plant's state, its sensors, the
+    core, and the log's arrays (private)."""
+
+    def __init__(self, setup: RunSetup, n: int,
+                 samplers: dict[tuple[int, int | None], _SharedSample]) -> None:
         x = np.zeros(6) if setup.initial_state is None else np.array(setup.initial_state, dtype=float)
         if x.shape[-1] != 6 or x.ndim > 2 or not np.all(np.isfinite(x)):
             raise ValueError(f"initial_state must be finite, (6,) or (N, 6), got shape {x.shape}")
         self.setup = setup
         self.batch = None if x.ndim == 1 else x.shape[0]
         self.size = self.batch or 1
-        self.estimators = _as_batch_list(setup.estimator, self.batch)
-        if self.estimators is not None and setup.noise is None:
-            raise ValueError("an estimator needs measurements: pass noise= with measurement variances > 0")
-        if self.estimators is not None and not np.all(setup.noise.measurement_var > 0.0):
+        estimator = _single_estimator(setup.estimator, self.size)
+        if estimator is not None and setup.noise is None and setup.schedule is None:
+            raise ValueError("an estimator needs measurements: pass noise= with measurement variances > 0, "
+                             "or a schedule=")
+        noise = setup.noise
+        if estimator is not None and noise is not None and not np.all(noise.measurement_var > 0.0):
             # The estimator refuses a measurement of zero variance: it would never initialise.
             raise ValueError(f"an estimator needs measurement variances > 0 (process variances and "
-                             f"measurement_factor > 0), got {setup.noise.measurement_var.tolist()}")
+                             f"measurement_factor > 0), got {noise.measurement_var.tolist()}")
+        if setup.schedule is not None and estimator is None:
+            raise ValueError("a measurement schedule feeds an estimator: pass estimator=")
+        output = setup.output if setup.output is not None else IdealActuator()
+        if not isinstance(output, IdealActuator) and self.size > 1:
+            raise ValueError("an allocated output flies one vehicle: initial_state (6,) or (1, 6)")
+        # The core flies a batch only without an estimator and with the ideal actuator; a run of
+        # one vehicle given as (1, 6) is then flown as one vehicle and logged as (1, ...).
+        self.core_batch = self.batch if estimator is None and isinstance(output, IdealActuator) else None
+        key = (id(setup.path), self.core_batch)
+        if key not in samplers:
+            samplers[key] = _SharedSample(setup.path, self.core_batch)
+        mission = Mission(samplers[key], "absolute")  # type: ignore[arg-type]
+        self.autopilot = Autopilot(setup.controller, mission, output, estimator)
+        self.autopilot.observe_vehicle(armed=True)
+        self.estimator = estimator
+        self.sensors = setup.schedule.start() if setup.schedule is not None else None
         self.rng = make_rng(setup.seed)
         self.x = x
         self.tau = np.zeros((*x.shape[:-1], 3))
@@ -242,26 +266,57 @@ class _Loop:
         self.taus = np.empty_like(self.refs)
         self.internals: dict[str, Array] = {}
         self.n = n
-        setup.controller.reset()
 
-    def control(self, k: int, t: float, ref: Reference, dt: float) -> None:
-        """Step k's measurement/estimate and control law (``ref`` already has the batch's shape);
-        ``self.tau`` becomes the wrench to hold over the step."""
-        est = _controller_view(self.x, t, self.setup.noise, self.estimators, self.rng)
-        cmd = self.setup.controller.step(est, ref, dt)
-        tau = np.asarray(cmd.tau, dtype=float)
-        if tau.shape != self.tau.shape or not np.all(np.isfinite(tau)):
-            raise SimulationError(f"step {k} (t = {t:.3f} s): controller returned tau {tau!r}")
-        self.states[k], self.refs[k], self.vcs[k], self.taus[k] = self.x, ref.eta, cmd.velocity, tau
-        self.seen[k] = np.concatenate([est.eta, est.nu], axis=-1)
-        for key, value in cmd.internals.items():
+    def _sense(self, t: float) -> None:
+        """Hand the core this step's view of the vehicle: true state, raw sample or measurements."""
+        x, noise = self.x, self.setup.noise
+        if self.sensors is not None:
+            z = x if noise is None else measured_state(x, noise, self.rng)
+            for measurement in self.sensors.measurements(z.reshape(6), t):
+                self.autopilot.add_measurement(measurement)
+            return
+        shape = (6,) if self.core_batch is None else x.shape
+        if noise is None:
+            x = x.reshape(shape)
+            self.autopilot.observe_state(Estimate(eta=x[..., :3].copy(), nu=x[..., 3:].copy(), t=t))
+            return
+        z = measured_state(x, noise, self.rng)
+        if self.estimator is None:
+            z = z.reshape(shape)
+            self.autopilot.observe_state(Estimate(eta=z[..., :3], nu=z[..., 3:], t=t))
+            return
+        for measurement in sensor_measurements(z.reshape(6), t, noise):
+            self.autopilot.add_measurement(measurement)
+
+    def control(self, k: int, t: float, dt: float) -> None:
+        """Step k: sensors, then one step of the core; ``self.tau`` becomes the achieved wrench
+        to hold over the step."""
+        self._sense(t)
+        result = self.autopilot.step(t, dt)
+        cmd = result.command
+        if result.mode is not Mode.ENGAGED or cmd is None or result.estimate is None:
+            detail = result.command_error or result.estimate_error or sorted(c.value for c in result.causes)
+            raise SimulationError(f"step {k} (t = {t:.3f} s): the autopilot is {result.mode.value}, "
+                                  f"not engaged ({detail})")
+        shape = self.tau.shape
+        tau_cmd = np.asarray(cmd.tau, dtype=float).reshape(shape)
+        if not np.all(np.isfinite(tau_cmd)):
+            raise SimulationError(f"step {k} (t = {t:.3f} s): controller returned tau {tau_cmd!r}")
+        applied = np.asarray(result.setpoint.achieved_tau, dtype=float).reshape(shape)
+        est, ref = result.estimate, result.reference
+        assert ref is not None
+        self.states[k], self.taus[k] = self.x, applied
+        self.refs[k] = np.reshape(ref.eta, shape)
+        self.vcs[k] = np.reshape(cmd.velocity, shape)
+        self.seen[k] = np.concatenate([np.reshape(est.eta, shape), np.reshape(est.nu, shape)], axis=-1)
+        internals = dict(cmd.internals)
+        if not isinstance(self.autopilot.output, IdealActuator):
+            internals["tau_cmd"] = tau_cmd
+        for key, value in internals.items():
             if key not in self.internals:
                 self.internals[key] = np.full((self.n, *np.shape(value)), np.nan)
             self.internals[key][k] = value
-        self.tau = tau
-        if self.estimators is not None:
-            for estimator, tau_i in zip(self.estimators, tau.reshape(-1, 3), strict=True):
-                estimator.set_input(tau_i, t)
+        self.tau = applied
 
     def advance(self, x_next: Array, k: int, t: float, dt: float) -> None:
         """Take the plant's next state (plus process noise when on)."""
@@ -281,37 +336,18 @@ class _Loop:
         return RunLog(arrays[0], self.states, self.seen, self.refs, self.vcs, self.taus, self.internals)
 
 
-def _as_batch_list(estimator: Estimator | Sequence[Estimator] | None, batch: int | None
-                   ) -> list[Estimator] | None:
+def _single_estimator(estimator: StateEstimator | Sequence[StateEstimator] | None,
+                      size: int) -> StateEstimator | None:
+    """The one estimator of a one-vehicle run (a list of one is accepted, as a batch of one)."""
     if estimator is None:
         return None
     ests = list(estimator) if isinstance(estimator, Sequence) else [estimator]
-    if len(ests) != (batch or 1):
-        raise ValueError(f"need one estimator per vehicle: {len(ests)} for {batch or 1} vehicle(s)")
-    return ests
+    if size != 1 or len(ests) != 1:
+        raise ValueError(f"an estimator flies one vehicle: {len(ests)} estimator(s) for {size} vehicle(s)")
+    return ests[0]
 
 
 def _broadcast_reference(ref: Reference, batch: int) -> Reference:
     def widen(a: ArrayLike) -> Array:
         return np.broadcast_to(np.asarray(a, dtype=float), (batch, 3))
     return Reference(widen(ref.eta), widen(ref.eta_dot), widen(ref.eta_ddot), ref.t)
-
-
-def _controller_view(x: Array, t: float, noise: NoiseModel | None, estimators: list[Estimator] | None,
-                     rng: np.random.Generator) -> Estimate:
-    """What the controller is told at t: true state, raw sensor sample, or the estimator's output."""
-    if noise is None:
-        return Estimate(eta=x[..., :3].copy(), nu=x[..., 3:].copy(), nu_dot=None, t=t)
-    z = measured_state(x, noise, rng)
-    if estimators is None:
-        return Estimate(eta=z[..., :3], nu=z[..., 3:], nu_dot=None, t=t)
-    outs = []
-    for estimator, z_i in zip(estimators, z.reshape(-1, 6), strict=True):
-        for measurement in sensor_measurements(z_i, t, noise):
-            estimator.add(measurement)
-        outs.append(estimator.estimate_at(t))
-    if x.ndim == 1:
-        return outs[0]
-    nu_dots = [o.nu_dot for o in outs]
-    return Estimate(eta=np.stack([o.eta for o in outs]), nu=np.stack([o.nu for o in outs]),
-                    nu_dot=None if any(a is None for a in nu_dots) else np.stack(nu_dots), t=t)

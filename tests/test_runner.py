@@ -130,7 +130,7 @@ def test_bad_arguments_are_refused_clearly(model) -> None:
         run_closed_loop(model, ctl, paper_circle(), 1.0, DT, initial_state=np.full(6, np.nan))
     with pytest.raises(ValueError, match="noise"):
         run_closed_loop(model, ctl, paper_circle(), 1.0, DT, estimator=StateEstimator(model))
-    with pytest.raises(ValueError, match="one estimator per vehicle"):
+    with pytest.raises(ValueError, match="an estimator flies one vehicle"):
         run_closed_loop(model, ctl, paper_circle(), 1.0, DT, np.zeros((2, 6)),
                         estimator=[StateEstimator(model)], noise=PAPER_NOISE)
 

@@ -44,6 +44,11 @@ class Mission:
         self._path = self.base.relative_to(eta0) if self.frame == "relative" else self.base
         self.t_engage = t_engage
 
+    def reset(self) -> None:
+        """Forget the engage: the next ``engage`` starts the mission from its beginning."""
+        self._path = None
+        self.t_engage = None
+
     def mission_time(self, t: float) -> float:
         """Seconds since engage at vehicle time t (s), never negative."""
         if self.t_engage is None:

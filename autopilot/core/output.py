@@ -17,8 +17,10 @@ process model use.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
+from typing import Protocol
 
 import numpy as np
 from numpy.typing import NDArray
@@ -32,6 +34,7 @@ from autopilot.allocation.ardusub import (
     MixerInputs,
     mixer_for_layout,
 )
+from autopilot.ardusub import outputs, rc
 from autopilot.link import encode
 
 Array = NDArray[np.float64]
@@ -42,11 +45,12 @@ class Setpoint:
     """One cycle's output: the message, the wrench it will produce, and the values sent
     (normalised sticks in [-1, 1] or PWM in us, per channel)."""
 
-    message: mavlink2.MAVLink_message
+    message: mavlink2.MAVLink_message | None
     achieved_tau: Array
     values: tuple[float, ...]
     thrusts: Array
     scaled: bool = False
+    allocation: AllocationResult | None = None
 
 
 class _OutputStage:
@@ -75,6 +79,8 @@ class _MixerOutput(_OutputStage):
     MANUAL_CONTROL stage sets its pilot gain)."""
 
     gain = 1.0
+    quantum = 1.0 / rc.PWM_PER_UNIT
+    """The resolution of a sent stick (normalised units): 1 us of PWM for an RC override."""
 
     def __init__(self, allocator: Allocator, target_system: int, target_component: int = 1) -> None:
         self.allocator = allocator
@@ -127,7 +133,9 @@ class _MixerOutput(_OutputStage):
         else:
             sticks, scaled = self.sticks(result)
         msg = self._encode(sticks)
-        f, lat, yaw = (float(v) * self.gain for v in sticks)
+        # ArduSub mixes what it receives: the sticks at the message's resolution.
+        sent = np.round(sticks / self.quantum) * self.quantum
+        f, lat, yaw = (float(v) * self.gain for v in sent)
         thrusts = self._thrusts_from_inputs(MixerInputs(yaw=yaw, forward=f, lateral=lat))
         return Setpoint(msg, self._matrix @ thrusts, tuple(float(v) for v in sticks), thrusts, scaled)
 
@@ -136,12 +144,15 @@ class ManualControlOutput(_MixerOutput):
     """MANUAL_CONTROL x/y/r: mixer inputs divided by ArduSub's pilot gain (0 < gain <= 1)."""
 
     def __init__(self, allocator: Allocator, target_system: int, target_component: int = 1,
-                 pilot_gain: float = 0.5) -> None:
+                 pilot_gain: float = rc.PILOT_GAIN_DEFAULT) -> None:
         gain = float(pilot_gain)
         if not (math.isfinite(gain) and 0.0 < gain <= 1.0):
             raise ValueError(f"pilot_gain must be a number in (0, 1], got {pilot_gain!r}")
         super().__init__(allocator, target_system, target_component)
         self.gain = gain
+
+    quantum = 1.0 / rc.MANUAL_XYR_LIMIT
+    """MANUAL_CONTROL carries x, y, r as integers in +-1000."""
 
     def _encode(self, sticks: Array) -> mavlink2.MAVLink_message:
         return encode.manual_control(self.target_system, *(float(v) for v in sticks)).message
@@ -159,7 +170,7 @@ class PassthroughOutput(_OutputStage):
     """Per-thruster PWM on RC channels (motor n on ``channels[n-1]``)."""
 
     def __init__(self, allocator: Allocator, target_system: int, target_component: int = 1,
-                 channels: tuple[int, ...] = (9, 10, 11, 12)) -> None:
+                 channels: tuple[int, ...] = outputs.PASSTHROUGH_CHANNELS_DEFAULT) -> None:
         self.allocator = allocator
         motors = [t.motor for t in allocator.layout.thrusters]
         if any(m is None for m in motors) or max(motors) > len(channels):  # type: ignore[type-var]
@@ -174,7 +185,7 @@ class PassthroughOutput(_OutputStage):
         """The PWM message (us per channel) for ``result`` and its body FRD wrench (N, N, N m);
         neutral PWM (zero wrench) when there is no usable allocation."""
         if result is None or not result.ok:
-            pwm = [encode.PWM_NEUTRAL] * len(self._channel_of)
+            pwm = [rc.PWM_NEUTRAL] * len(self._channel_of)
             achieved = np.zeros(3)
             thrusts = np.zeros(len(self._channel_of))
         else:
@@ -188,21 +199,94 @@ class PassthroughOutput(_OutputStage):
 OutputStage = ManualControlOutput | RcOverrideOutput | PassthroughOutput
 
 OUTPUT_STAGES = {
-    "ardusub-manual": ManualControlOutput,
-    "ardusub-rc": RcOverrideOutput,
-    "ardusub-passthrough": PassthroughOutput,
+    outputs.MANUAL: ManualControlOutput,
+    outputs.RC: RcOverrideOutput,
+    outputs.PASSTHROUGH: PassthroughOutput,
 }
 
 
-def build_output(kind: str, allocator: Allocator, target_system: int, *, pilot_gain: float = 0.5,
-                 channels: tuple[int, ...] = (9, 10, 11, 12)) -> OutputStage:
+def build_output(kind: str, allocator: Allocator, target_system: int, *,
+                 pilot_gain: float = rc.PILOT_GAIN_DEFAULT,
+                 channels: tuple[int, ...] = outputs.PASSTHROUGH_CHANNELS_DEFAULT) -> OutputStage:
     """The output stage ``kind`` (a key of ``OUTPUT_STAGES``). ``pilot_gain`` is used by
     ``ardusub-manual`` only and ``channels`` by ``ardusub-passthrough`` only (config keys shared
     by all kinds); an unknown kind raises ValueError."""
     if kind not in OUTPUT_STAGES:
         raise ValueError(f"output kind {kind!r}: expected one of {', '.join(OUTPUT_STAGES)}")
-    if kind == "ardusub-passthrough":
+    if kind == outputs.PASSTHROUGH:
         return PassthroughOutput(allocator, target_system, channels=channels)
-    if kind == "ardusub-manual":
+    if kind == outputs.MANUAL:
         return ManualControlOutput(allocator, target_system, pilot_gain=pilot_gain)
     return RcOverrideOutput(allocator, target_system)
+
+
+# --- output models: what the core's ``Autopilot`` turns its wrench command into ---------------
+
+class OutputModel(Protocol):
+    """The last stage of the core: a body FRD wrench command (N, N, N m) -> a :class:`Setpoint`
+    whose ``achieved_tau`` is the wrench the actuators will really produce (it feeds the law's
+    anti-windup and the estimator's process input)."""
+
+    kind: str
+
+    def command(self, tau: Array) -> Setpoint:
+        """The setpoint for the wrench ``tau`` (finite, checked by the caller)."""
+        ...
+
+    def neutral(self) -> Setpoint:
+        """The setpoint of zero thrust."""
+        ...
+
+
+class IdealActuator:
+    """The paper's actuator (§4 applies tau directly): the achieved wrench is the command.
+
+    No message, no thrusters; works on a batch (``tau`` of shape ``(..., 3)``)."""
+
+    kind = "ideal"
+
+    def __init__(self) -> None:
+        zero = np.zeros(3)
+        zero.setflags(write=False)
+        self._neutral = Setpoint(None, zero, (), np.zeros(0))
+
+    def command(self, tau: Array) -> Setpoint:
+        """Achieved = commanded, exactly."""
+        return Setpoint(None, tau, (), np.zeros(0))
+
+    def neutral(self) -> Setpoint:
+        """Zero wrench."""
+        return self._neutral
+
+
+class AllocatedOutput:
+    """A vehicle's real output path: thruster allocation (limits, thrust curves; the direction
+    of the wrench kept when it saturates) then an ArduSub output stage (mixer inverse, pilot
+    gain, the message's resolution). One vehicle."""
+
+    def __init__(self, allocator: Allocator, stage: OutputStage, kind: str) -> None:
+        self.allocator = allocator
+        self.stage = stage
+        self.kind = kind
+
+    def command(self, tau: Array) -> Setpoint:
+        """Allocate ``tau`` and express it as the stage's message; ``achieved_tau`` is what
+        ArduSub's mix of that message produces."""
+        allocation = self.allocator.allocate(tau)
+        return dataclasses.replace(self.stage.setpoint(allocation), allocation=allocation)
+
+    def neutral(self) -> Setpoint:
+        """The stage's neutral setpoint (computed once)."""
+        return self.stage.neutral()
+
+
+def build_output_model(kind: str, allocator: Allocator | None, target_system: int = 1, *,
+                       pilot_gain: float = rc.PILOT_GAIN_DEFAULT,
+                       channels: tuple[int, ...] = outputs.PASSTHROUGH_CHANNELS_DEFAULT) -> OutputModel:
+    """``"ideal"`` (no allocator needed) or an ArduSub output kind over ``allocator``."""
+    if kind == IdealActuator.kind:
+        return IdealActuator()
+    if allocator is None:
+        raise ValueError(f"output kind {kind!r} needs the vehicle's thruster allocation")
+    stage = build_output(kind, allocator, target_system, pilot_gain=pilot_gain, channels=channels)
+    return AllocatedOutput(allocator, stage, kind)
