@@ -6,42 +6,34 @@ real client session sending the commands; no vehicle is needed for these command
 
 from __future__ import annotations
 
-import asyncio
-import threading
 import time
 
 import pytest
+from conftest import connect_subscriber, free_tcp_port, free_udp_port, service_config
 
-from autopilot.service.app import CompanionService, Phase
-from autopilot.service.config import load_service_config
-from autopilot.telemetry.view import TelemetrySubscriber, send_command
-from sim.processes import free_tcp_port
+from autopilot.service.app import Phase
+from autopilot.telemetry.view import send_command
 
 
 @pytest.mark.integration
 @pytest.mark.timeout(60)
-def test_commands_are_answered_and_applied() -> None:
+def test_commands_are_answered_and_applied(run_service) -> None:
     zport = free_tcp_port()
-    vport = free_tcp_port()  # nothing listens there: the vehicle is absent
-    config = load_service_config(overrides={
+    vport = free_udp_port()  # nothing listens there: the vehicle is absent
+    config = service_config({
         "mavlink.url": f"udpout:127.0.0.1:{vport}", "telemetry.listen": [f"tcp/127.0.0.1:{zport}"],
         "recording.directory": "", "mavlink.heartbeat_timeout": 60.0})
-    service = CompanionService(config)
-    thread = threading.Thread(target=lambda: asyncio.run(service.run(duration=20.0)), daemon=True)
-    thread.start()
+    running = run_service(config, duration=20.0)
+    service = running.service
     sub = None
     try:
-        deadline = time.monotonic() + 10.0
-        while sub is None and time.monotonic() < deadline:
-            try:
-                sub = TelemetrySubscriber(f"tcp/127.0.0.1:{zport}", config.telemetry.prefix)
-            except Exception:
-                time.sleep(0.1)
-        assert sub is not None, "the service's Zenoh endpoint never came up"
+        # the service's Zenoh endpoint must come up within 10 s
+        sub = connect_subscriber(f"tcp/127.0.0.1:{zport}", config.telemetry.prefix, timeout=10.0,
+                                 interval=0.1)
         assert send_command(sub, "pause") == 0
         assert service.paused
         time.sleep(0.1)
-        assert service.phase is Phase.FAILSAFE  # no vehicle: the failsafe still takes precedence
+        assert service.phase is Phase.WAITING  # no vehicle: still waiting, never engaged
         assert send_command(sub, "resume") == 0
         assert not service.paused
         assert send_command(sub, "clear_geofence") == 0
@@ -56,6 +48,4 @@ def test_commands_are_answered_and_applied() -> None:
     finally:
         if sub is not None:
             sub.close()
-        service.stop()
-        thread.join(10.0)
-    assert not thread.is_alive()
+    assert running.stop(10.0), "run() did not return within 10 s of stop()"

@@ -1,9 +1,10 @@
-"""The companion service: an asyncio daemon that flies the vehicle with the hybrid controller.
+"""The companion service: a thin asyncio shell around the autopilot core.
 
-Data flow per control cycle (DESIGN.md): measurements (MAVLink, decoded, fused as they arrive)
--> estimate predicted to the cycle's vehicle time -> mission reference -> hybrid law (V_c, tau)
--> thruster allocation -> output stage (MANUAL_CONTROL / RC override / passthrough) -> UDP.
-Telemetry (Zenoh) and the recorders tap every cycle without blocking it.
+The core (:class:`autopilot.core.Autopilot`: estimate -> mission reference -> hybrid law ->
+allocation -> output stage, with its mode machine) makes every control decision; this module
+only wires it to the world (docs/architecture.md): the MAVLink session (decoded measurements and
+heartbeats in, the core's setpoint out), the scheduler on the vehicle's clock, and reporting
+(STATUSTEXT, Zenoh telemetry, the recorders), which tap every cycle without blocking it.
 
 Clocks: the control loop runs at ``control.rate`` Hz on the *vehicle's* clock (MAVLink
 ``time_boot_ms``), with absolute deadlines ``t_k = k / rate``; the wall-clock moment of each
@@ -22,37 +23,32 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
-import enum
 import logging
 import math
 import time
 from collections import deque
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
-from autopilot.allocation import load_allocator
-from autopilot.control.registry import build_controller
-from autopilot.service.cycle_log import CycleLog
-from autopilot.estimation import Outcome, StateEstimator
-from autopilot.guidance import load_path
+from autopilot.core.autopilot import Autopilot, Health, StepResult, VehicleRequest
+from autopilot.core.modes import Mode, ModeTransition
+from autopilot.core.safety import Transition
+from autopilot.estimation import Outcome
 from autopilot.link import commands
 from autopilot.link.decode import VehicleStatus, decode_heartbeat, decode_measurements
 from autopilot.link.tlog import TlogWriter
 from autopilot.link.transport import MavlinkEndpoint
-from autopilot.core.mission import Mission
-from autopilot.core.output import Setpoint, build_output
-from autopilot.core.safety import FailsafeCause, Transition, Watchdog
 from autopilot.service.config import ServiceConfig
-from autopilot.state import Estimate, NonFiniteInputError
+from autopilot.service.cycle_log import CycleLog
+from autopilot.service.vehicle_clock import VehicleClock
+from autopilot.service.waker import DeadlineWaker
+from autopilot.service.wiring import build_autopilot
 from autopilot.telemetry.publisher import TelemetryPublisher
 from autopilot.telemetry.schema import EventSample, StateSample, StatusSample
 from autopilot.vehicle.model import wrap_angle
-from autopilot.service.vehicle_clock import VehicleClock
-from autopilot.service.waker import DeadlineWaker
 
 log = logging.getLogger(__name__)
 
@@ -65,14 +61,8 @@ CYCLE_COLUMNS = (
 )
 
 
-class Phase(enum.Enum):
-    WAITING_VEHICLE = "waiting_vehicle"
-    WAITING_ESTIMATE = "waiting_estimate"
-    DISARMED = "disarmed"
-    ENGAGED = "engaged"
-    PAUSED = "paused"
-    FAILSAFE = "failsafe"
-    STOPPED = "stopped"
+Phase = Mode
+"""The service's phase is the core's mode (``autopilot.core.modes``)."""
 
 
 def _window() -> deque[float]:
@@ -99,24 +89,14 @@ class LoopStats:
 
 
 class CompanionService:
-    """One vehicle, one controller. Build it from a :class:`ServiceConfig`, then ``await run()``."""
+    """One vehicle, one core. Build it from a :class:`ServiceConfig`, then ``await run()``."""
 
     def __init__(self, config: ServiceConfig, run_dir: Path | None = None) -> None:
         self.config = config
-        self.model = config.model()
-        self.controller = build_controller(config.controller, self.model, config.gains)
-        self.estimator = StateEstimator(self.model, config.estimator)
-        self.allocator = load_allocator(config.vehicle, config.allocation)
-        self.output = build_output(config.output.kind, self.allocator,
-                                   config.link.vehicle_sysid or 1,
-                                   pilot_gain=config.output.pilot_gain,
-                                   channels=config.output.passthrough_channels)
-        self.mission = Mission(load_path(config.mission_path), config.mission_frame)
-        self.watchdog = Watchdog(config.state_timeout, config.geofence)
+        self.core: Autopilot = build_autopilot(config)
         self.clock = VehicleClock()
         self.period = 1.0 / config.rate
         self.run_dir = run_dir
-        self.phase = Phase.WAITING_VEHICLE
         self.vehicle: VehicleStatus | None = None
         self.endpoint: MavlinkEndpoint | None = None
         self.telemetry = (TelemetryPublisher(config.telemetry, on_command=self._command_threadsafe)
@@ -124,13 +104,11 @@ class CompanionService:
         self._loop: asyncio.AbstractEventLoop | None = None
         self._waker: DeadlineWaker | None = None
         self._waiting: asyncio.Future[None] | None = None
-        self.paused = False
         self.tlog: TlogWriter | None = None
         self.cycle_log: CycleLog | None = None
         self.stats = LoopStats()
         self.counters: dict[str, int] = {"measurements_rejected": 0, "vehicle_reboots": 0,
                                          "reconnects": 0, "acks": 0, "nacks": 0}
-        self.engaged = False
         self._seq = 0
         self._status_seq = 0
         self._event_seq = 0
@@ -139,11 +117,25 @@ class CompanionService:
         self._last_stream_request = -math.inf
         self._link_up = False
         self._clock_reboots_seen = 0
-        self._output_finite = True
-        self._achieved = np.zeros(3)
-        self._last_setpoint: Setpoint = self.output.neutral()
         self._stop = asyncio.Event()
-        self.last_reference: np.ndarray | None = None
+        self.last_result: StepResult | None = None
+
+    # -- what the core decided, for callers and tests -----------------------------------------
+
+    @property
+    def phase(self) -> Mode:
+        """The core's mode after the last cycle."""
+        return self.core.mode
+
+    @property
+    def paused(self) -> bool:
+        """The operator's pause is in force (in the core)."""
+        return self.core.paused
+
+    @property
+    def engaged(self) -> bool:
+        """The core flew the mission in the last cycle."""
+        return self.core.mode is Mode.ENGAGED
 
     # -- inbound -----------------------------------------------------------------------------
 
@@ -155,6 +147,7 @@ class CompanionService:
             if status is not None:
                 self.vehicle = status
                 self._last_heartbeat = now
+                self.core.observe_vehicle(status.armed)
             return
         if mtype == "COMMAND_ACK":
             self.counters["acks" if msg.result == mavlink2.MAV_RESULT_ACCEPTED else "nacks"] += 1
@@ -168,7 +161,7 @@ class CompanionService:
             self.counters["measurements_rejected"] += len(decoded.rejected)
             log.debug("rejected fields in %s: %s", mtype, decoded.rejected)
         for m in decoded.measurements:
-            if self.estimator.add(m) is Outcome.ACCEPTED:
+            if self.core.add_measurement(m) is Outcome.ACCEPTED:
                 self._last_state = now
 
     def _command_threadsafe(self, command: str) -> None:
@@ -177,42 +170,33 @@ class CompanionService:
             self._loop.call_soon_threadsafe(self.handle_command, command)
 
     def handle_command(self, command: str) -> bool:
-        """An operator command (``<prefix>/command`` on Zenoh, see the telemetry schema)."""
+        """An operator command (``<prefix>/command`` on Zenoh, see docs/telemetry.md): the core
+        decides; this sends what it asks for and reports the answer."""
         t = self.clock.vehicle_time(time.monotonic()) if self.clock.synced else 0.0
-        ts, tc = self._target()
-        accepted, detail = True, "accepted"
-        if command == "clear_geofence":
-            self.clear_geofence()
-        elif command == "pause":
-            self.paused = True
-        elif command == "resume":
-            self.paused = False
-        elif command in ("arm", "disarm"):
-            if self.vehicle is None:
-                accepted, detail = False, "rejected: no vehicle yet"
-            else:
-                self._send(commands.arm_disarm(ts, tc, command == "arm"))
-        else:
-            accepted, detail = False, "rejected: unknown command"
-        log.warning("operator command %s: %s", command, detail)
-        self._statustext(f"UUV-AP {command}: {detail}"[:50], mavlink2.MAV_SEVERITY_NOTICE)
-        self._event(t, "command", command, detail)
-        return accepted
+        reply = self.core.command(command)
+        if reply.request is not None:
+            ts, tc = self._target()
+            self._send(commands.arm_disarm(ts, tc, reply.request is VehicleRequest.ARM))
+        if command == "clear_geofence" and reply.accepted:
+            log.warning("geofence failsafe cleared by command")
+        log.warning("operator command %s: %s", command, reply.detail)
+        self._statustext(f"UUV-AP {command}: {reply.detail}"[:50], mavlink2.MAV_SEVERITY_NOTICE)
+        self._event(t, "command", command, reply.detail)
+        return reply.accepted
 
     def _on_vehicle_reboot(self) -> None:
-        """The vehicle's clock ran backwards: it restarted. Start the estimate and mission anew."""
+        """The vehicle's clock ran backwards: it restarted. The core starts its estimate and
+        mission anew; the streams are requested again."""
         self._clock_reboots_seen = self.clock.reboots
         self.counters["vehicle_reboots"] += 1
         log.warning("vehicle clock went backwards: vehicle restarted; re-initialising")
-        self.estimator.reset()
-        self._disengage()
-        self.mission = Mission(self.mission.base, self.mission.frame)
+        self.core.vehicle_rebooted()
         self._last_stream_request = -math.inf
 
     # -- outbound helpers --------------------------------------------------------------------
 
-    def _send(self, msg: mavlink2.MAVLink_message) -> None:
-        if self.endpoint is not None:
+    def _send(self, msg: mavlink2.MAVLink_message | None) -> None:
+        if self.endpoint is not None and msg is not None:
             self.endpoint.send(msg)
 
     def _target(self) -> tuple[int, int]:
@@ -237,22 +221,9 @@ class CompanionService:
         if self.config.output.arm:
             self._send(commands.arm_disarm(ts, tc, True))
 
-    # -- the cycle ---------------------------------------------------------------------------
+    # -- the cycle: the core steps, the shell reports ------------------------------------------
 
-    def _disengage(self) -> None:
-        self.engaged = False
-
-    def _engage(self, est: Estimate, t: float) -> None:
-        self.controller.reset()
-        if not self.mission.engaged:
-            self.mission.engage(est.eta, t)
-            log.info("engaged %s on %s (%s) at t=%.2f s", self.controller.name,
-                     self.config.mission_path, self.config.mission_frame, t)
-        else:
-            log.info("re-engaged at t=%.2f s (mission time %.2f s)", t, self.mission.mission_time(t))
-        self.engaged = True
-
-    def _on_transition(self, tr: Transition, t: float) -> None:
+    def _report_failsafe(self, tr: Transition, t: float) -> None:
         for cause in tr.raised:
             log.warning("FAILSAFE %s: neutral thrust", cause.value)
             self._statustext(f"UUV-AP failsafe: {cause.value}", mavlink2.MAV_SEVERITY_CRITICAL)
@@ -262,80 +233,59 @@ class CompanionService:
             self._statustext(f"UUV-AP cleared: {cause.value}", mavlink2.MAV_SEVERITY_NOTICE)
             self._event(t, "failsafe_clear", cause.value)
 
+    def _report_mode(self, tr: ModeTransition, t: float) -> None:
+        if tr.engage:
+            mission = self.core.mission
+            log.info("engaged %s on %s (%s) at t=%.2f s, mission time %.2f s",
+                     self.core.controller.name, self.config.mission_path, self.config.mission_frame,
+                     t, mission.mission_time(t) if mission.engaged else 0.0)
+        else:
+            log.info("mode %s -> %s at t=%.2f s: %s", tr.source.value, tr.target.value, t, tr.reason)
+        self._event(t, "mode", tr.target.value, tr.reason)
+
     def _cycle(self, t: float, local_now: float, lateness: float, dt: float | None = None) -> None:
         """One control cycle at vehicle time t (s); ``dt`` (s) since the previous cycle's deadline
         (the nominal period unless deadlines were skipped)."""
         c0 = time.perf_counter()
-        est: Estimate | None = None
-        if self.estimator.valid:
-            try:
-                est = self.estimator.estimate_at(t)
-            except Exception:  # a failing estimator is a failsafe, never a crash
-                log.exception("estimate failed")
         link_alive = (self._last_heartbeat is not None
                       and local_now - self._last_heartbeat < self.config.link_timeout)
-        position = (float(est.eta[0]), float(est.eta[1])) if est is not None else None
-        tr = self.watchdog.evaluate(local_now=local_now, last_state_local=self._last_state,
-                                    estimate_valid=est is not None,
-                                    output_finite=self._output_finite, position=position,
-                                    link_alive=link_alive)
-        if tr is not None:
-            self._on_transition(tr, t)
-        armed = bool(self.vehicle and self.vehicle.armed)
-        if self.watchdog.tripped or not armed or est is None or self.paused:
-            self._disengage()
-        elif not self.engaged:
-            self._engage(est, t)
-
-        command = None
-        ref = None
-        setpoint = None
-        retry_output = FailsafeCause.OUTPUT_NOT_FINITE in self.watchdog.active
-        if est is not None and self.mission.engaged and (self.engaged or retry_output):
-            if retry_output:
-                self.controller.reset()
-            ref = self.mission.reference(t)
-            try:
-                command = self.controller.step(est, ref, dt or self.period, achieved_tau=self._achieved)
-                self._output_finite = bool(np.all(np.isfinite(command.tau)))
-            except NonFiniteInputError as exc:
-                log.warning("controller refused its input: %s", exc)
-                self._output_finite = False
-                command = None
-            if self.engaged and self._output_finite and command is not None:
-                allocation = self.allocator.allocate(command.tau)
-                setpoint = self.output.setpoint(allocation)
-        if setpoint is None:
-            setpoint = self.output.neutral()
-        if not np.all(np.isfinite(setpoint.achieved_tau)):
-            setpoint = self.output.neutral()
-        self._send(setpoint.message)
-        self._last_setpoint = setpoint
-        self._achieved = setpoint.achieved_tau
-        if self.estimator.valid:
-            self.estimator.set_input(setpoint.achieved_tau, t)
-        self.phase = (Phase.FAILSAFE if self.watchdog.tripped else Phase.ENGAGED if self.engaged
-                      else Phase.PAUSED if self.paused
-                      else Phase.WAITING_ESTIMATE if est is None else Phase.DISARMED)
+        result = self.core.step(t, dt or self.period, Health(local_now, self._last_state, link_alive))
+        if result.estimate_error is not None:
+            log.error("estimate failed: %s", result.estimate_error)
+        if result.command_error is not None:
+            log.warning("controller refused its input: %s", result.command_error)
+        if result.failsafe is not None:
+            self._report_failsafe(result.failsafe, t)
+        if result.transition is not None:
+            self._report_mode(result.transition, t)
+        self._send(result.setpoint.message)
+        self.last_result = result
         compute = time.perf_counter() - c0
         self.stats.cycles += 1
         self.stats.lateness.append(lateness)
         self.stats.compute.append(compute)
-        self._publish_cycle(t, est, ref, command, setpoint, lateness, compute)
+        self._publish_cycle(result, lateness, compute)
 
-    def _publish_cycle(self, t: float, est: Estimate | None, ref: Any, command: Any,
-                       setpoint: Setpoint, lateness: float, compute: float) -> None:
+    @property
+    def last_reference(self) -> np.ndarray | None:
+        """The NED reference pose of the last engaged cycle (None before the first)."""
+        r = self.last_result
+        return None if r is None or r.reference is None else np.asarray(r.reference.eta, dtype=float)
+
+    def _publish_cycle(self, result: StepResult, lateness: float, compute: float) -> None:
         self._seq += 1
         zero = np.zeros(3)
+        est, ref, command, setpoint, t = (result.estimate, result.reference, result.command,
+                                          result.setpoint, result.t)
         eta = est.eta if est is not None else zero
         nu = est.nu if est is not None else zero
         eta_ref = ref.eta if ref is not None else eta
         eta_ref_dot = ref.eta_dot if ref is not None else zero
-        self.last_reference = eta_ref
         error = np.array([eta_ref[0] - eta[0], eta_ref[1] - eta[1],
                           float(wrap_angle(eta_ref[2] - eta[2]))])
         v_c = command.velocity if command is not None else zero
-        tau = command.tau if command is not None and self.engaged else zero
+        tau = result.tau_sent
+        failsafe = bool(result.causes) and result.mode is Mode.FAILSAFE
         if self.telemetry is not None:
             internals = ({k: np.asarray(v, dtype=float) for k, v in command.internals.items()
                           if np.size(v) == 3} if command is not None else {})
@@ -345,38 +295,40 @@ class CompanionService:
                 output=np.asarray(setpoint.values, dtype=float), internals=internals))
         if self.cycle_log is not None:
             self.cycle_log.write([t, *eta, *nu, *eta_ref, *v_c, *tau, *setpoint.achieved_tau,
-                                  float(self.engaged), float(self.watchdog.tripped),
+                                  float(result.engaged), float(failsafe),
                                   lateness * 1e3, compute * 1e6])
 
     def status(self, t: float) -> StatusSample:
         link = self.endpoint.counters.snapshot() if self.endpoint is not None else {}
-        est = self.estimator.status
+        core = self.core
+        est = core.estimator.status if core.estimator is not None else None
         counters = {
             "packets": int(link.get("packets_in", 0)),
             "bad_packets": int(link.get("bad_packets", 0)),
             "wrong_sysid": int(link.get("wrong_sysid", 0)),
             "unsigned": int(link.get("unsigned", 0)),
             "packets_out": int(link.get("packets_out", 0)),
-            "accepted": est.accepted, "gated": est.gated, "stale": est.stale,
-            "duplicate": est.duplicate, "invalid": est.invalid,
-            "estimator_resets": est.total_resets,
             "overruns": self.stats.overruns, "cycles": self.stats.cycles,
-            "failsafe_trips": self.watchdog.trips,
+            "failsafe_trips": core.watchdog.trips,
             **self.counters,
         }
+        if est is not None:
+            counters.update({"accepted": est.accepted, "gated": est.gated, "stale": est.stale,
+                             "duplicate": est.duplicate, "invalid": est.invalid,
+                             "estimator_resets": est.total_resets})
         if self.telemetry is not None:
             counters["telemetry_dropped"] = int(self.telemetry.counters.snapshot().get(
                 "dropped_queue_full", 0))
         loop = self.stats.summary()
         loop["rate_hz"] = self.config.rate
         loop["clock_rate"] = self.clock.rate
-        loop["mission_progress"] = (self.mission.progress(t) if self.mission.engaged else 0.0)
+        loop["mission_progress"] = (core.mission.progress(t) if core.mission.engaged else 0.0)
         self._status_seq += 1
         return StatusSample(
-            t=t, seq=self._status_seq, mode=self.phase.value,
+            t=t, seq=self._status_seq, mode=core.mode.value,
             vehicle_mode=self.vehicle.mode_name if self.vehicle else "",
             armed=bool(self.vehicle and self.vehicle.armed),
-            failsafe=tuple(sorted(c.value for c in self.watchdog.active)),
+            failsafe=tuple(sorted(c.value for c in core.watchdog.active)),
             counters=counters, loop=loop)
 
     # -- tasks -------------------------------------------------------------------------------
@@ -470,8 +422,8 @@ class CompanionService:
             self._waiting.set_result(None)
 
     def clear_geofence(self) -> None:
-        log.warning("geofence failsafe cleared by command")
-        self.watchdog.clear_geofence()
+        """Release the latched geofence failsafe (SIGUSR1 in ``run``), as the operator command."""
+        self.handle_command("clear_geofence")
 
     def _open_recorders(self) -> None:
         if self.run_dir is None:
@@ -498,7 +450,7 @@ class CompanionService:
             return 1
         log.info("MAVLink on %s (local %s:%d), sysid %d compid %d; controller %s at %.0f Hz",
                  self.config.link.url, *self.endpoint.local_address, self.config.link.source_system,
-                 self.config.link.source_component, self.controller.name, self.config.rate)
+                 self.config.link.source_component, self.core.controller.name, self.config.rate)
         tasks = [asyncio.create_task(self._heartbeat_task(), name="heartbeat"),
                  asyncio.create_task(self._supervisor_task(), name="supervisor"),
                  asyncio.create_task(self._control_task(), name="control")]
@@ -527,7 +479,9 @@ class CompanionService:
         return exit_code
 
     async def _shutdown(self) -> None:
-        neutral = self.output.neutral()
+        self.core.stop()
+        t = self.clock.vehicle_time(time.monotonic()) if self.clock.synced else 0.0
+        neutral = self.core.step(t, self.period).setpoint
         for _ in range(3):
             self._send(neutral.message)
             await asyncio.sleep(0.02)
@@ -535,9 +489,7 @@ class CompanionService:
             ts, tc = self._target()
             self._send(commands.arm_disarm(ts, tc, False))
             await asyncio.sleep(0.05)
-        self.phase = Phase.STOPPED
         if self.telemetry is not None:
-            t = self.clock.vehicle_time(time.monotonic()) if self.clock.synced else 0.0
             self.telemetry.publish_status(self.status(t))
         self._close()
 

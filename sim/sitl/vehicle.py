@@ -4,7 +4,7 @@
 (``step(dt)``) and returns the bytes to send; the UDP loop (``sim.sitl.server``) only moves bytes
 and keeps the pace. Everything is stamped with the simulated clock ``t`` (s since boot).
 
-What it does, following ArduSub (FIELD-NOTES.md, "ArduSub as a MAVLink peer"):
+What it does, following ArduSub (docs/ardusub.md):
 
 - HEARTBEAT at 1 Hz from component 1: MAV_TYPE_SUBMARINE, MAV_AUTOPILOT_ARDUPILOTMEGA, ArduSub
   mode number in custom_mode, base_mode CUSTOM_MODE_ENABLED (+ SAFETY_ARMED when armed).
@@ -37,34 +37,53 @@ import numpy as np
 from numpy.typing import NDArray
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from sim.plant import PWM_MAX, PWM_MIN, PWM_NEUTRAL, Plant, PlantState, SensorNoise
+from autopilot.ardusub.identity import VEHICLE_AUTOPILOT, VEHICLE_MAV_TYPE
+from autopilot.ardusub.modes import GUIDED_FLAG_MODES, ArduSubMode, ardusub_mode_name, is_ardusub_mode
+from autopilot.ardusub.rc import (
+    MANUAL_AXIS_INVALID,
+    MANUAL_RPY_SCALE,
+    MANUAL_THROTTLE_SCALE,
+    MANUAL_XYR_LIMIT,
+    MANUAL_Z_MAX,
+    MANUAL_Z_MIN,
+    MANUAL_Z_NEUTRAL,
+    PILOT_GAIN_DEFAULT,
+    PWM_MAX,
+    PWM_MIN,
+    PWM_NEUTRAL,
+    PWM_PER_UNIT,
+    RC_FORWARD,
+    RC_IGNORE,
+    RC_LATERAL,
+    RC_OVERRIDE_CHANNELS,
+    RC_OVERRIDE_TIMEOUT_S,
+    RC_PITCH,
+    RC_RELEASABLE_LOW,
+    RC_RELEASE,
+    RC_RELEASE_EXTENDED,
+    RC_ROLL,
+    RC_THROTTLE,
+    RC_YAW,
+)
+from autopilot.ardusub.signing import TIMESTAMP_UNITS_PER_S, SafeSigningMAVLink, setup_signing
+from sim.plant import Plant, PlantState, SensorNoise
 from sim.sitl.params import (
     SERVO_FUNCTION_MOTOR1,
     SERVO_FUNCTION_RCIN1,
     ParamTable,
 )
+from sim.sitl.streams import STATE_MESSAGES, state_message
 
 Array = NDArray[np.float64]
 
-# ArduSub control modes (ArduSub/defines.h, control_mode_t).
-MODES: dict[int, str] = {0: "STABILIZE", 1: "ACRO", 2: "ALT_HOLD", 3: "AUTO", 4: "GUIDED",
-                         7: "CIRCLE", 9: "SURFACE", 16: "POSHOLD", 19: "MANUAL"}
-MODE_MANUAL = 19
-GUIDED_LIKE_MODES = frozenset({3, 4, 7})
-
-PILOT_GAIN_DEFAULT = 0.5        # ArduSub JS_GAIN_DEFAULT: full MANUAL_CONTROL stick = +-200 us
-RC_OVERRIDE_TIMEOUT = 3.0       # s, ArduPilot RC_OVERRIDE_TIME default
+# ArduSub's modes, RC channel map, PWM range, MANUAL_CONTROL ranges and override rules are in
+# autopilot.ardusub (modes, rc); MAVLink signing and its check-order fix in autopilot.ardusub.signing.
 STATUSTEXT_MIN_INTERVAL = 5.0   # s of simulated time between error reports
 GRAVITY = 9.80665               # m/s^2
 WATER_DENSITY = 997.0           # kg/m^3, fresh water (ArduSub BARO_SPEC_GRAV default 1.0)
 SEA_LEVEL_PRESSURE = 101325.0   # Pa
 EARTH_RADIUS = 6378137.0        # m, WGS-84 equatorial, flat-earth offsets from the origin
-INT16_MAX = 32767
 UINT16_MAX = 65535
-SIGNING_EPOCH_UNIX = 1420070400  # 2015-01-01, MAVLink signing timestamp epoch (10 us units)
-
-# RC channel roles (ArduSub RCMAP defaults; FIELD-NOTES).
-RC_PITCH, RC_ROLL, RC_THROTTLE, RC_YAW, RC_FORWARD, RC_LATERAL = 1, 2, 3, 4, 5, 6
 
 # Telemetry messages this vehicle can stream, with their REQUEST_DATA_STREAM groups (ArduPilot's
 # grouping in GCS_Common.cpp / Sub's ap_message lists) and a default rate for interval 0.
@@ -181,19 +200,6 @@ class _Stream:
     next_due: float  # s, simulated
 
 
-class _MAVLink(mavlink.MAVLink):
-    """pymavlink's MAVLink, except that a packet with a *bad* signature does not move the
-    stream's replay-protection timestamp (pymavlink records it before checking the signature,
-    so one forged packet could lock a legitimate sender out)."""
-
-    def check_signature(self, msgbuf: bytearray, srcSystem: int, srcComponent: int) -> bool:
-        before = dict(self.signing.stream_timestamps)
-        ok = super().check_signature(msgbuf, srcSystem, srcComponent)
-        if not ok:
-            self.signing.stream_timestamps = before
-        return ok
-
-
 def _finite(*values: float) -> bool:
     return all(isinstance(v, (int, float)) and math.isfinite(v) for v in values)
 
@@ -211,7 +217,7 @@ class SitlVehicle:
         self.params = ParamTable.defaults(self.motor_count, self.config.frame_config)
         self.counters = Counters()
         self.armed = False
-        self.mode = MODE_MANUAL
+        self.mode = int(ArduSubMode.MANUAL)
         self.pilot_failsafe = False
         self.tick = 0
         self._overrides: dict[int, tuple[int, float]] = {}
@@ -221,15 +227,12 @@ class SitlVehicle:
         self._reported_rejects = 0
         self._gcs_heartbeat_t: float | None = None
         self._outbox = _Outbox()
-        self._mav = _MAVLink(self._outbox, self.config.system_id, self.config.component_id)
+        self._mav = SafeSigningMAVLink(self._outbox, self.config.system_id, self.config.component_id)
         self._mav.robust_parsing = True
         if self.config.signing_key is not None:
-            self._mav.signing.secret_key = self.config.signing_key
-            self._mav.signing.sign_outgoing = True
-            self._mav.signing.link_id = 0
-            self._mav.signing.timestamp = self.config.signing_timestamp_at_boot
-            self._mav.signing.allow_unsigned_callback = None
-        self.pwm = np.full(self.motor_count, PWM_NEUTRAL)
+            setup_signing(self._mav, self.config.signing_key, link_id=0,
+                          timestamp=self.config.signing_timestamp_at_boot)
+        self.pwm = np.full(self.motor_count, float(PWM_NEUTRAL))
 
     # ----------------------------------------------------------------- time
     @property
@@ -254,7 +257,7 @@ class SitlVehicle:
         self.state = self.plant.step(self.state, self.pwm, dt)
         self.tick += 1
         if self._mav.signing.secret_key is not None:
-            now = self.config.signing_timestamp_at_boot + int(self.t * 1e5)
+            now = self.config.signing_timestamp_at_boot + int(self.t * TIMESTAMP_UNITS_PER_S)
             self._mav.signing.timestamp = max(self._mav.signing.timestamp, now)
         self._send_due_streams()
         self._maybe_report_errors()
@@ -391,7 +394,7 @@ class SitlVehicle:
         self.armed = armed
 
     def _set_mode(self, base_mode: int, custom_mode: int) -> int:
-        if not base_mode & M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED or custom_mode not in MODES:
+        if not base_mode & M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED or not is_ardusub_mode(custom_mode):
             return M.MAV_RESULT_DENIED
         self.mode = custom_mode
         return M.MAV_RESULT_ACCEPTED
@@ -526,9 +529,10 @@ class SitlVehicle:
             self.counters.while_disarmed += 1
             return
         axes = []
-        for value, lo, hi, neutral in ((msg.x, -1000, 1000, 0), (msg.y, -1000, 1000, 0),
-                                       (msg.z, 0, 1000, 500), (msg.r, -1000, 1000, 0)):
-            if value == INT16_MAX:          # the spec's "axis invalid"
+        xyr = (-MANUAL_XYR_LIMIT, MANUAL_XYR_LIMIT, 0)
+        for value, lo, hi, neutral in ((msg.x, *xyr), (msg.y, *xyr),
+                                       (msg.z, MANUAL_Z_MIN, MANUAL_Z_MAX, MANUAL_Z_NEUTRAL), (msg.r, *xyr)):
+            if value == MANUAL_AXIS_INVALID:          # the spec's "axis invalid"
                 value = neutral
             elif not lo <= value <= hi:
                 self.counters.bad_field += 1
@@ -537,13 +541,13 @@ class SitlVehicle:
         x, y, z, r = axes
         # ArduSub Sub::transform_manual_control_to_rc_override, gain = JS gain (default 0.5).
         gain = self.config.pilot_gain
-        rpy_scale = 0.4 * gain
-        throttle_scale = 0.8 * gain
+        rpy_scale = MANUAL_RPY_SCALE * gain
+        throttle_scale = MANUAL_THROTTLE_SCALE * gain
         channels = {
-            RC_THROTTLE: 1500 + (z - 500) * throttle_scale,
-            RC_YAW: 1500 + r * rpy_scale,
-            RC_FORWARD: 1500 + x * rpy_scale,
-            RC_LATERAL: 1500 + y * rpy_scale,
+            RC_THROTTLE: PWM_NEUTRAL + (z - MANUAL_Z_NEUTRAL) * throttle_scale,
+            RC_YAW: PWM_NEUTRAL + r * rpy_scale,
+            RC_FORWARD: PWM_NEUTRAL + x * rpy_scale,
+            RC_LATERAL: PWM_NEUTRAL + y * rpy_scale,
         }
         for ch, value in channels.items():
             self._overrides[ch] = (int(min(max(round(value), PWM_MIN), PWM_MAX)), self.t)
@@ -552,18 +556,18 @@ class SitlVehicle:
     def _on_rc_override(self, msg: mavlink.MAVLink_message) -> None:
         if not self._pilot_input_allowed(msg):
             return
-        for ch in range(1, 19):
+        for ch in range(1, RC_OVERRIDE_CHANNELS + 1):
             value = getattr(msg, f"chan{ch}_raw")
-            if ch <= 8:
-                if value == UINT16_MAX:
+            if ch in RC_RELEASABLE_LOW:
+                if value == RC_IGNORE:
                     continue
-                if value == 0:
+                if value == RC_RELEASE:
                     self._overrides.pop(ch, None)
                     continue
             else:
-                if value in (0, UINT16_MAX):
+                if value in (0, RC_IGNORE):
                     continue
-                if value == UINT16_MAX - 1:
+                if value == RC_RELEASE_EXTENDED:
                     self._overrides.pop(ch, None)
                     continue
             if not 800 <= value <= 2200:     # not a pulse width at all
@@ -589,7 +593,7 @@ class SitlVehicle:
     def rc_channel(self, channel: int) -> int | None:
         """The live override of an RC channel (us), None if none or expired (after 3 s)."""
         entry = self._overrides.get(channel)
-        if entry is None or self.t - entry[1] >= RC_OVERRIDE_TIMEOUT:
+        if entry is None or self.t - entry[1] >= RC_OVERRIDE_TIMEOUT_S:
             return None
         return entry[0]
 
@@ -597,17 +601,17 @@ class SitlVehicle:
         """[roll, pitch, yaw, throttle, forward, lateral] in [-1, 1] from RC channels 2,1,4,3,5,6."""
         def norm(ch: int) -> float:
             v = self.rc_channel(ch)
-            return 0.0 if v is None else (min(max(v, PWM_MIN), PWM_MAX) - PWM_NEUTRAL) / 400.0
+            return 0.0 if v is None else (min(max(v, PWM_MIN), PWM_MAX) - PWM_NEUTRAL) / PWM_PER_UNIT
         return np.array([norm(RC_ROLL), norm(RC_PITCH), norm(RC_YAW), norm(RC_THROTTLE),
                          norm(RC_FORWARD), norm(RC_LATERAL)])
 
     def servo_outputs(self) -> Array:
         """PWM (us) of servo outputs 1..n (wired to thrusters 1..n) from SERVOn_FUNCTION."""
         if not self.armed:
-            return np.full(self.motor_count, PWM_NEUTRAL)
+            return np.full(self.motor_count, float(PWM_NEUTRAL))
         directions = np.array([self.params[f"MOT_{n}_DIRECTION"] for n in range(1, self.motor_count + 1)])
         motors = np.asarray(self.mixer(self.pilot_axes(), directions), dtype=float)
-        out = np.full(self.motor_count, PWM_NEUTRAL)
+        out = np.full(self.motor_count, float(PWM_NEUTRAL))
         for n in range(1, self.motor_count + 1):
             function = int(self.params[f"SERVO{n}_FUNCTION"])
             if SERVO_FUNCTION_MOTOR1 <= function < SERVO_FUNCTION_MOTOR1 + self.motor_count:
@@ -641,11 +645,11 @@ class SitlVehicle:
         vn, ve = c * nu[0] - s * nu[1], s * nu[0] + c * nu[1]
         depth = self.state.depth
         boot_ms = self.time_boot_ms
-        if msg_id == M.MAVLINK_MSG_ID_ATTITUDE:
-            mav.send(mav.attitude_encode(boot_ms, 0.0, 0.0, psi, 0.0, 0.0, float(nu[2])))
-        elif msg_id == M.MAVLINK_MSG_ID_LOCAL_POSITION_NED:
-            mav.send(mav.local_position_ned_encode(boot_ms, float(eta[0]), float(eta[1]), depth,
-                                                   vn, ve, 0.0))
+        name = STREAMABLE.get(msg_id, "")
+        if name in STATE_MESSAGES:
+            noise = self.config.sensor_noise
+            mav.send(state_message(mav, name, boot_ms, self.time_usec, eta, nu, depth,
+                                   None if noise.is_zero else noise.variance))
         elif msg_id == M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT:
             lat0, lon0, alt0 = self.config.origin
             lat = lat0 + math.degrees(eta[0] / EARTH_RADIUS)
@@ -674,21 +678,6 @@ class SitlVehicle:
         elif msg_id == M.MAVLINK_MSG_ID_SYSTEM_TIME:
             unix_us = round(float((self.config.unix_time_at_boot + self.t) * 1e6))
             mav.send(mav.system_time_encode(unix_us, boot_ms))
-        elif msg_id == M.MAVLINK_MSG_ID_ODOMETRY:
-            q = [math.cos(psi / 2), 0.0, 0.0, math.sin(psi / 2)]
-            var = self.config.sensor_noise.variance
-            if self.config.sensor_noise.is_zero:
-                pose_cov = [math.nan] + [0.0] * 20
-                vel_cov = [math.nan] + [0.0] * 20
-            else:
-                pose_cov = [0.0] * 21
-                vel_cov = [0.0] * 21
-                pose_cov[0], pose_cov[6], pose_cov[20] = var[0], var[1], var[2]
-                vel_cov[0], vel_cov[6], vel_cov[20] = var[3], var[4], var[5]
-            mav.send(mav.odometry_encode(
-                self.time_usec, M.MAV_FRAME_LOCAL_NED, M.MAV_FRAME_BODY_FRD,
-                float(eta[0]), float(eta[1]), depth, q, float(nu[0]), float(nu[1]), 0.0,
-                0.0, 0.0, float(nu[2]), pose_cov, vel_cov, 0, M.MAV_ESTIMATOR_TYPE_NAIVE, 100))
 
     @staticmethod
     def _clamp16(n: int) -> int:
@@ -697,7 +686,7 @@ class SitlVehicle:
     def heartbeat(self) -> mavlink.MAVLink_heartbeat_message:
         base = (M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | M.MAV_MODE_FLAG_MANUAL_INPUT_ENABLED
                 | M.MAV_MODE_FLAG_STABILIZE_ENABLED)
-        if self.mode in GUIDED_LIKE_MODES:
+        if self.mode in GUIDED_FLAG_MODES:
             base |= M.MAV_MODE_FLAG_GUIDED_ENABLED
         if self.armed:
             base |= M.MAV_MODE_FLAG_SAFETY_ARMED
@@ -705,8 +694,7 @@ class SitlVehicle:
             status = M.MAV_STATE_CRITICAL
         else:
             status = M.MAV_STATE_ACTIVE if self.armed else M.MAV_STATE_STANDBY
-        return self._mav.heartbeat_encode(M.MAV_TYPE_SUBMARINE, M.MAV_AUTOPILOT_ARDUPILOTMEGA,
-                                          base, self.mode, status)
+        return self._mav.heartbeat_encode(VEHICLE_MAV_TYPE, VEHICLE_AUTOPILOT, base, self.mode, status)
 
     def _statustext(self, severity: int, text: str) -> None:
         self._mav.send(self._mav.statustext_encode(severity, text.encode("ascii", "replace")[:50]))
@@ -729,7 +717,7 @@ class SitlVehicle:
         u, v, r = self.state.nu
         c = self.counters
         pwm = " ".join(f"{int(p)}" for p in self.pwm)
-        return (f"t={self.t:7.2f}s {'ARMED' if self.armed else 'disarmed'} {MODES[self.mode]}"
+        return (f"t={self.t:7.2f}s {'ARMED' if self.armed else 'disarmed'} {ardusub_mode_name(self.mode)}"
                 f"{' FAILSAFE' if self.pilot_failsafe else ''} x={x:+.2f} y={y:+.2f} "
                 f"psi={math.degrees(psi):+.1f}deg u={u:+.2f} v={v:+.2f} r={r:+.2f} pwm=[{pwm}] "
                 f"rx={c.packets} bad={c.rejected} (prefix {c.bad_prefix} crc {c.bad_crc} "
@@ -752,9 +740,4 @@ class SitlVehicle:
     }
 
 
-def signing_timestamp(unix_time: float) -> int:
-    """MAVLink 2 signing timestamp (10 us units since 2015-01-01) of a Unix time (s)."""
-    return max(0, int((unix_time - SIGNING_EPOCH_UNIX) * 1e5))
-
-
-__all__ = ["MODES", "Counters", "MotorMixer", "SitlConfig", "SitlVehicle", "signing_timestamp"]
+__all__ = ["Counters", "MotorMixer", "SitlConfig", "SitlVehicle"]

@@ -1,0 +1,235 @@
+"""The autopilot core (``autopilot/core/autopilot.py``): one object, flown offline here exactly as
+the service flies it live; every decision, the fed-back achieved wrench, bad input, determinism."""
+
+from __future__ import annotations
+
+import copy
+
+import numpy as np
+import pytest
+
+from autopilot.allocation import load_allocator
+from autopilot.control import build_controller, load_gains
+from autopilot.core.autopilot import Autopilot, Health, VehicleRequest
+from autopilot.core.mission import Mission
+from autopilot.core.modes import Mode
+from autopilot.core.output import AllocatedOutput, IdealActuator, build_output_model
+from autopilot.core.safety import FailsafeCause
+from autopilot.estimation import StateEstimator
+from autopilot.estimation.measurements import Measurement, MeasurementKind
+from autopilot.guidance.paths import paper_circle
+from autopilot.state import Estimate
+from autopilot.vehicle import load_vehicle
+from sim.runner import run_closed_loop
+from sim.schedule import MeasurementSchedule
+
+DT = 0.01
+
+
+def make_core(vehicle: str = "paper_uuv", law: str = "BB+BSMC", output: str = "ideal",
+              estimator: bool = False) -> Autopilot:
+    model = load_vehicle(vehicle)
+    allocator = None if output == "ideal" else load_allocator(vehicle)
+    return Autopilot(build_controller(law, model, load_gains()), Mission(paper_circle()),
+                     build_output_model(output, allocator),
+                     StateEstimator(model) if estimator else None)
+
+
+def at_rest(t: float = 0.0) -> Estimate:
+    return Estimate(eta=np.zeros(3), nu=np.zeros(3), t=t)
+
+
+def test_engages_on_the_first_valid_armed_step_and_flies_the_mission() -> None:
+    core = make_core()
+    core.observe_vehicle(armed=True)
+    core.observe_state(at_rest())
+    r = core.step(0.0, DT)
+    assert r.mode is Mode.ENGAGED and r.transition is not None and r.transition.engage
+    assert r.reference is not None and np.allclose(r.reference.eta, paper_circle().sample(0.0).eta)
+    assert r.command is not None and np.all(np.isfinite(r.command.tau))
+    # the ideal actuator achieves the command exactly, and that is what was sent
+    assert np.array_equal(r.setpoint.achieved_tau, r.command.tau)
+    assert np.array_equal(r.tau_sent, r.command.tau)
+    assert core.mission.t_engage == 0.0
+
+
+def test_neutral_until_the_vehicle_is_armed() -> None:
+    core = make_core(vehicle="bluerov2", output="ardusub-manual")
+    core.observe_state(at_rest())
+    r = core.step(0.0, DT)
+    assert r.mode is Mode.READY and r.command is None
+    assert np.array_equal(r.setpoint.achieved_tau, np.zeros(3))
+    assert r.setpoint.message is not None and r.setpoint.message.get_type() == "MANUAL_CONTROL"
+    assert (r.setpoint.message.x, r.setpoint.message.y, r.setpoint.message.r) == (0, 0, 0)
+    core.observe_vehicle(armed=True)
+    assert core.step(DT, DT).mode is Mode.ENGAGED
+
+
+def test_pause_and_resume_by_command() -> None:
+    core = make_core()
+    core.observe_vehicle(armed=True)
+    core.observe_state(at_rest())
+    core.step(0.0, DT)
+    assert core.command("pause").accepted
+    r = core.step(DT, DT)
+    assert r.mode is Mode.PAUSED and r.transition is not None and r.transition.disengage
+    assert np.array_equal(r.tau_sent, np.zeros(3))
+    assert core.command("resume").accepted
+    r = core.step(2 * DT, DT)
+    assert r.mode is Mode.ENGAGED and r.transition is not None and r.transition.engage
+
+
+def test_arm_and_disarm_are_requests_for_the_caller_and_unknown_commands_are_refused() -> None:
+    core = make_core()
+    reply = core.command("arm")
+    assert not reply.accepted and reply.request is None and "no vehicle" in reply.detail
+    core.observe_vehicle(armed=False)
+    assert core.command("arm").request is VehicleRequest.ARM
+    assert core.command("disarm").request is VehicleRequest.DISARM
+    reply = core.command("self_destruct")
+    assert not reply.accepted and reply.request is None and "unknown" in reply.detail
+
+
+def test_a_nan_state_is_a_failsafe_with_neutral_output_and_recovers() -> None:
+    core = make_core(vehicle="bluerov2", output="ardusub-manual")
+    core.observe_vehicle(armed=True)
+    core.observe_state(at_rest())
+    assert core.step(0.0, DT).mode is Mode.ENGAGED
+    core.observe_state(Estimate(eta=np.array([np.nan, 0.0, 0.0]), nu=np.zeros(3), t=DT))
+    r = core.step(DT, DT)
+    assert r.command is None and r.command_error is not None
+    assert np.all(np.isfinite(r.setpoint.achieved_tau)) and np.array_equal(r.setpoint.achieved_tau, np.zeros(3))
+    r = core.step(2 * DT, DT)
+    assert r.mode is Mode.FAILSAFE and FailsafeCause.OUTPUT_NOT_FINITE in r.causes
+    core.observe_state(at_rest(3 * DT))
+    core.step(3 * DT, DT)  # the law is retried on good input: the cause clears next cycle
+    r = core.step(4 * DT, DT)
+    assert r.mode is Mode.ENGAGED and not r.causes
+
+
+def test_stale_state_and_lost_link_come_from_the_callers_health() -> None:
+    core = make_core()
+    core.observe_vehicle(armed=True)
+    core.observe_state(at_rest())
+    assert core.step(0.0, DT, Health(10.0, 10.0, True)).mode is Mode.ENGAGED
+    r = core.step(DT, DT, Health(11.0, 10.0, True))
+    assert r.mode is Mode.FAILSAFE and FailsafeCause.STALE_STATE in r.causes
+    r = core.step(2 * DT, DT, Health(11.1, 11.1, False))
+    assert r.causes == {FailsafeCause.LINK_LOST}
+    assert core.step(3 * DT, DT, Health(11.2, 11.2, True)).mode is Mode.ENGAGED
+
+
+def test_a_vehicle_reboot_waits_again_and_restarts_the_mission() -> None:
+    core = make_core(estimator=True)
+    core.observe_vehicle(armed=True)
+    for kind, z in ((MeasurementKind.POSITION, [0.0, 0.0]), (MeasurementKind.HEADING, [0.0]),
+                    (MeasurementKind.BODY_VELOCITY, [0.0, 0.0]), (MeasurementKind.YAW_RATE, [0.0])):
+        core.add_measurement(Measurement(kind, 5.0, np.array(z)))
+    r = core.step(5.0, DT)
+    assert r.mode is Mode.ENGAGED and core.mission.t_engage == 5.0
+    core.vehicle_rebooted()
+    r = core.step(0.5, DT)
+    assert r.mode is Mode.WAITING and not core.mission.engaged
+    assert core.estimator is not None and not core.estimator.valid
+
+
+def test_stop_is_final_and_neutral() -> None:
+    core = make_core()
+    core.observe_vehicle(armed=True)
+    core.observe_state(at_rest())
+    core.step(0.0, DT)
+    core.stop()
+    for k in range(1, 3):
+        r = core.step(k * DT, DT)
+        assert r.mode is Mode.STOPPED and np.array_equal(r.tau_sent, np.zeros(3))
+
+
+def test_the_achieved_wrench_is_what_the_message_makes_arduSub_produce() -> None:
+    core = make_core(vehicle="bluerov2", output="ardusub-manual")
+    core.observe_vehicle(armed=True)
+    core.observe_state(Estimate(eta=np.array([-3.0, 2.0, 0.4]), nu=np.zeros(3), t=0.0))
+    r = core.step(0.0, DT)
+    for k in range(1, 50):
+        r = core.step(k * DT, DT)
+    assert isinstance(core.output, AllocatedOutput)
+    msg = r.setpoint.message
+    assert msg is not None and msg.get_type() == "MANUAL_CONTROL"
+    sticks = np.array([msg.x, msg.y, msg.r]) / 1000.0
+    assert np.allclose(np.array(r.setpoint.values), sticks, atol=5e-4 + 1e-12)
+    # recompute ArduSub's wrench from the integers on the wire
+    stage = core.output.stage
+    from autopilot.allocation.ardusub import MixerInputs
+    thrusts = stage._thrusts_from_inputs(MixerInputs(yaw=sticks[2] * stage.gain, forward=sticks[0] * stage.gain,
+                                                     lateral=sticks[1] * stage.gain))
+    assert np.allclose(stage._matrix @ thrusts, r.setpoint.achieved_tau, atol=1e-9)
+
+
+def test_same_inputs_give_the_same_outputs() -> None:
+    def fly() -> list[np.ndarray]:
+        core = make_core(vehicle="bluerov2", output="ardusub-manual")
+        core.observe_vehicle(armed=True)
+        out = []
+        for k in range(30):
+            core.observe_state(Estimate(eta=np.array([0.01 * k, 0.0, 0.0]), nu=np.zeros(3), t=k * DT))
+            out.append(core.step(k * DT, DT).setpoint.achieved_tau.copy())
+        return out
+    a, b = fly(), fly()
+    assert all(np.array_equal(x, y) for x, y in zip(a, b, strict=True))
+
+
+# --- the offline runner flies the core through a vehicle's real output path ---------------------
+
+def _fly_bluerov2(anti_windup: str, duration: float = 8.0):
+    model = load_vehicle("bluerov2")
+    gains = copy.deepcopy(load_gains())
+    gains["dynamic"]["anti_windup"] = {"mode": anti_windup, "tolerance": 1e-6}
+    controller = build_controller("CB+SMC", model, gains)
+    output = build_output_model("ardusub-manual", load_allocator("bluerov2"))
+    return run_closed_loop(model, controller, paper_circle(), duration, DT, output=output)
+
+
+def test_saturation_through_the_allocation_exercises_anti_windup() -> None:
+    frozen = _fly_bluerov2("conditional")
+    free = _fly_bluerov2("off")
+    tau_cmd = frozen.internals["tau_cmd"]
+    shortfall = np.abs(tau_cmd - frozen.tau)
+    saturated = np.any(shortfall > 1e-3 * (1.0 + np.abs(tau_cmd)), axis=-1)
+    # CB's speed jump asks for more than four T200s can give: the allocation saturates...
+    assert saturated[:100].any(), "the start was expected to saturate the thrusters"
+    # ...and the applied wrench is the commanded one scaled down, its direction kept
+    k = int(np.argmax(saturated))
+    cos = np.dot(tau_cmd[k], frozen.tau[k]) / (np.linalg.norm(tau_cmd[k]) * np.linalg.norm(frozen.tau[k]))
+    assert cos > 0.99
+    # the conditional anti-windup then freezes the integral where the "off" one winds up
+    assert np.max(np.abs(frozen.internals["integral"][:300])) < np.max(np.abs(free.internals["integral"][:300]))
+    increments = np.diff(frozen.internals["integral"], axis=0)
+    assert np.any(saturated[:-1, None] & (increments == 0.0))
+    assert np.all(np.isfinite(frozen.tau))
+
+
+def test_the_service_measurement_schedule_feeds_the_estimator_at_stream_rates() -> None:
+    sensors = MeasurementSchedule().start()
+    state = np.array([1.2345678901, -2.0, 0.3, 0.25, -0.1, 0.05])
+    kinds = []
+    for k in range(4):
+        ms = sensors.measurements(state, k * DT)
+        kinds.append(sorted(m.kind.value for m in ms))
+        for m in ms:
+            if m.kind is MeasurementKind.POSITION:
+                assert m.value[0] == np.float32(state[0])  # float32 on the wire, not float64
+                assert m.value[0] != state[0]
+            if m.kind is MeasurementKind.HEADING:
+                assert m.t == pytest.approx(round(k * DT * 1000) / 1000)
+    # ATTITUDE at 50 Hz (every 2nd step at 100 Hz), LOCAL_POSITION_NED and ODOMETRY at 25 Hz
+    assert kinds[1] == [] and kinds[3] == []
+    assert len(kinds[0]) > len(kinds[2]) > 0
+
+
+def test_an_offline_run_on_the_service_schedule_tracks() -> None:
+    model = load_vehicle("bluerov2")
+    log = run_closed_loop(model, build_controller("BB+BSMC", model, load_gains()), paper_circle(), 30.0, DT,
+                          estimator=StateEstimator(model), schedule=MeasurementSchedule(),
+                          output=build_output_model("ardusub-manual", load_allocator("bluerov2")))
+    err = np.hypot(*(log.reference[-500:, :2] - log.state[-500:, :2]).T)
+    assert float(np.sqrt(np.mean(err ** 2))) < 0.3
+    assert not isinstance(IdealActuator(), AllocatedOutput)
