@@ -6,6 +6,11 @@ Zenoh telemetry, lets the mission fly for ``--duration`` s of vehicle time, stop
 measures the tracking on the simulator's *ground truth* (its ``--truth`` log), not on the
 service's own estimate. It prints a metrics table like ``compare``'s, writes plots and a JSON
 report, and exits 0 only when every path was tracked within ``--bound`` m after the transient.
+
+Beside each live flight it flies the offline reference: the very core the service builds from
+the same configuration (``autopilot.service.wiring.build_autopilot``), through ``sim.runner``
+with the service's measurement schedule (``sim.schedule``), so the table shows what the offline
+run predicts next to what the live one did.
 """
 
 from __future__ import annotations
@@ -37,6 +42,7 @@ class PathResult:
     seq_increasing: bool
     status: dict[str, object]
     series: dict[str, np.ndarray]
+    offline: dict[str, object]
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -162,7 +168,23 @@ def analyse(path: str, args: argparse.Namespace, run_dir: Path, truth_path: Path
     return PathResult(path, metrics, float(np.sqrt(np.mean(est_err ** 2))), len(states),
                       (len(ts) - 1) / span if span > 0 else 0.0,
                       bool(np.all(np.diff(seqs) > 0)) if len(seqs) > 1 else False, status_dict,
-                      series)
+                      series, offline_reference(path, args))
+
+
+def offline_reference(path: str, args: argparse.Namespace) -> dict[str, object]:
+    """The study's metrics of the core the service flies, flown offline on the same path: the
+    service's configuration with the demo's overrides, its measurement schedule, its output."""
+    from autopilot.service.config import load_service_config
+    from autopilot.service.wiring import build_autopilot
+    from sim.runner import RunSetup, run_many
+    from sim.schedule import MeasurementSchedule
+
+    config = load_service_config(None, {"vehicle": args.vehicle, "control.controller": args.controller,
+                                        "mission.path": PATHS[path]})
+    core = build_autopilot(config)
+    setup = RunSetup.of(core, schedule=MeasurementSchedule.from_streams(config.streams))
+    log = run_many(config.model(), [setup], args.duration, 1.0 / config.rate)[0]
+    return log.metrics(args.settle).as_json()
 
 
 def write_plots(results: list[PathResult], out: Path) -> list[Path]:
@@ -205,6 +227,10 @@ def format_report(results: list[PathResult], args: argparse.Namespace) -> str:
              "vc_initial | tau_tv_per_s | tau_reversals_per_s | tau_peak | state samples "
              "(Hz, seq ok) | overruns | failsafe trips |",
              "|---|---|---|---|---|---|---|---|---|---|---|"]
+    offline = ["", "Offline reference: the same core, flown by `sim.runner` on the service's "
+               "measurement schedule (no thruster lag, no network):", "",
+               "| path | pos RMSE after settle (m) | final error (m) | tau_tv_per_s | "
+               "tau_reversals_per_s | tau_peak |", "|---|---|---|---|---|---|"]
     for r in results:
         m = r.metrics
         c = r.status.get("counters", {})
@@ -215,7 +241,10 @@ def format_report(results: list[PathResult], args: argparse.Namespace) -> str:
             f"({r.state_rate_hz:.0f} Hz of vehicle time while engaged, "
             f"{'yes' if r.seq_increasing else 'NO'}) | {c.get('overruns', '?')} | "
             f"{c.get('failsafe_trips', '?')} |")
-    return "\n".join(lines)
+        o = r.offline
+        offline.append(f"| {r.path} | {o['pos_rmse_after_settle']:.3f} | {o['pos_err_final']:.3f} | "
+                       f"{v3(o['tau_tv_per_s'])} | {v3(o['tau_reversals_per_s'])} | {v3(o['tau_peak'])} |")
+    return "\n".join(lines + offline)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -237,7 +266,8 @@ def run(args: argparse.Namespace) -> int:
     print(format_report(results, args))
     files = write_plots(results, out)
     report = {r.path: {**r.metrics, "estimate_rmse": r.estimate_rmse,
-                       "state_samples": r.state_samples, "status": r.status} for r in results}
+                       "state_samples": r.state_samples, "status": r.status,
+                       "offline_reference": r.offline} for r in results}
     (out / "demo.json").write_text(json.dumps(report, indent=2))
     ok = all(r.metrics["pos_rmse_after_settle"] < args.bound for r in results)  # type: ignore[operator]
     print(f"\nplots: {', '.join(str(f) for f in files)}; report: {out / 'demo.json'}")

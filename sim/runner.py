@@ -145,6 +145,18 @@ class RunSetup:
     seed: int = 0
     output: OutputModel | None = None
     schedule: MeasurementSchedule | None = None
+    autopilot: Autopilot | None = None
+    """A core built elsewhere (``autopilot.service.wiring.build_autopilot`` of a service config,
+    so an offline run flies exactly what the service flies); its controller, mission, output and
+    estimator are used, and ``controller``, ``path``, ``output`` and ``estimator`` must be its own."""
+
+    @classmethod
+    def of(cls, core: Autopilot, initial_state: ArrayLike | None = None,
+           noise: NoiseModel | None = None, seed: int = 0,
+           schedule: MeasurementSchedule | None = None) -> RunSetup:
+        """A setup that flies ``core`` itself (one vehicle)."""
+        return cls(core.controller, core.mission.base, initial_state, core.estimator, noise, seed,
+                   core.output, schedule, core)
 
 
 def run_closed_loop(model: VehicleModel, controller: Controller, path: Trajectory, duration: float,
@@ -251,8 +263,18 @@ class _Loop:
         key = (id(setup.path), self.core_batch)
         if key not in samplers:
             samplers[key] = _SharedSample(setup.path, self.core_batch)
-        mission = Mission(samplers[key], "absolute")  # type: ignore[arg-type]
-        self.autopilot = Autopilot(setup.controller, mission, output, estimator)
+        if setup.autopilot is not None:
+            core = setup.autopilot
+            if (core.controller is not setup.controller or core.estimator is not estimator
+                    or core.output is not output or core.mission.base is not setup.path):
+                raise ValueError("RunSetup.autopilot: use RunSetup.of(core) (the parts must be the core's)")
+            if self.core_batch is not None and self.size > 1:
+                raise ValueError("RunSetup.autopilot flies one vehicle")
+            self.core_batch = None
+            self.autopilot = core
+        else:
+            mission = Mission(samplers[key], "absolute")  # type: ignore[arg-type]
+            self.autopilot = Autopilot(setup.controller, mission, output, estimator)
         self.autopilot.observe_vehicle(armed=True)
         self.estimator = estimator
         self.sensors = setup.schedule.start() if setup.schedule is not None else None
