@@ -1,11 +1,19 @@
 """Configuration: YAML files under ``config/``, validated key by key.
 
+The repository's ``config/`` folder ships inside the package as ``autopilot._bundled_config``
+(pyproject maps that package name onto the folder); an installed wheel finds it with
+``importlib.resources``, a source checkout (editable install) reads its own ``config/``. A folder
+named by $UUV_AUTOPILOT_CONFIG replaces the bundled one. :func:`config_file` is the one answer
+to "where is config file X"; every reader goes through it.
+
 Every error names the file, the key (dotted path) and what was expected, so that a user can fix
 the file without reading the code. Validation is strict: unknown keys are errors, not ignored.
 """
 
 from __future__ import annotations
 
+import functools
+import importlib.resources
 import math
 import os
 from collections.abc import Iterable, Mapping
@@ -15,6 +23,8 @@ from typing import Any
 import yaml
 
 CONFIG_DIR_ENV = "UUV_AUTOPILOT_CONFIG"
+BUNDLED_CONFIG_PACKAGE = "autopilot._bundled_config"
+"""The package that holds the bundled YAML: the repository's ``config/`` (see pyproject.toml)."""
 
 
 class ConfigError(ValueError):
@@ -27,12 +37,48 @@ class ConfigError(ValueError):
         super().__init__(f"{source}: {key}: {problem}")
 
 
+@functools.lru_cache(maxsize=1)
+def bundled_config_dir() -> Path:
+    """The folder of the YAML shipped with the package: ``autopilot/_bundled_config`` of an
+    installed wheel, found with ``importlib.resources``; in a source checkout (an editable
+    install, or ``PYTHONPATH`` set to a clone) the checkout's own ``config/``, so code and
+    config always come from the same tree."""
+    checkout = Path(__file__).resolve().parent.parent
+    if (checkout / "pyproject.toml").is_file() and (checkout / "config" / "__init__.py").is_file():
+        return checkout / "config"
+    try:
+        root = importlib.resources.files(BUNDLED_CONFIG_PACKAGE)
+    except ModuleNotFoundError:
+        raise ConfigError(BUNDLED_CONFIG_PACKAGE, "<package>",
+                          "the bundled configuration is not installed; reinstall uuv-autopilot "
+                          f"or set {CONFIG_DIR_ENV}") from None
+    if not isinstance(root, Path):  # e.g. imported from a zip archive
+        raise ConfigError(BUNDLED_CONFIG_PACKAGE, "<package>",
+                          f"the bundled configuration is not a folder on disk ({root!r}); "
+                          f"set {CONFIG_DIR_ENV}")
+    return root
+
+
 def config_dir() -> Path:
-    """The directory holding the bundled YAML (``config/`` of the project), or $UUV_AUTOPILOT_CONFIG."""
+    """The folder the config files are read from: $UUV_AUTOPILOT_CONFIG when set, otherwise
+    the bundled YAML (:func:`bundled_config_dir`)."""
     env = os.environ.get(CONFIG_DIR_ENV)
     if env:
         return Path(env)
-    return Path(__file__).resolve().parent.parent / "config"
+    return bundled_config_dir()
+
+
+def config_file(*parts: str | os.PathLike[str]) -> Path:
+    """Where config file ``parts`` is (``config_file("vehicles", "bluerov2.yaml")``): inside
+    $UUV_AUTOPILOT_CONFIG when set, otherwise inside the bundled YAML. The path may not exist;
+    reading it with :func:`load_yaml` then raises a ConfigError naming it."""
+    return config_dir().joinpath(*parts)
+
+
+def config_names(folder: str) -> list[str]:
+    """The names (file stems) of the ``*.yaml`` files in config folder ``folder``
+    (``"vehicles"``, ``"paths"``), sorted."""
+    return sorted(p.stem for p in config_file(folder).glob("*.yaml"))
 
 
 def load_yaml(path: str | os.PathLike[str]) -> dict[str, Any]:

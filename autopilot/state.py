@@ -1,4 +1,4 @@
-"""The typed values that flow between the pieces of the core (DESIGN.md, data flow).
+"""The typed values that flow between the pieces of the core (docs/architecture.md, data flow).
 
 All arrays are float64 with a trailing axis of 3; any leading axes are a batch of independent
 vehicles (shape ``(N, 3)`` steps N vehicles in one call). Frames: ``eta`` is the pose in NED
@@ -35,7 +35,7 @@ class Estimate:
     """What the controller knows of the vehicle at time ``t`` (s, vehicle clock).
 
     ``nu_dot`` is the body acceleration (m/s^2, m/s^2, rad/s^2) from the estimator's model
-    prediction (CONTROL.md: e_dot comes from it, never from a raw difference); ``None`` when the
+    prediction (docs/control-law.md: e_dot comes from it, never from a raw difference); ``None`` when the
     source has none, and the dynamic law then uses its configured fallback.
     """
 
@@ -56,7 +56,7 @@ class Reference:
 
     @property
     def body_velocity(self) -> Array:
-        """V_r = J(psi_r)^T eta_r_dot (CONTROL.md, Reference)."""
+        """V_r = J(psi_r)^T eta_r_dot (docs/control-law.md, Reference)."""
         return ned_to_body(self.eta[..., 2], self.eta_dot)
 
     @property

@@ -1,6 +1,9 @@
-# Gains of the hybrid tracking controller (paper §4; CONTROL.md). Every key is validated: a key
-# not listed here is an error. A missing key takes the paper's value shown. Per-axis vectors are
-# [surge, sway, yaw] in the body FRD frame (a single number is used for all three axes).
+# Gains of the hybrid tracking controller (paper §4; docs/control-law.md): the paper's values.
+# This file, as shipped, is the one place the default of every gain and option is written: the
+# law classes have none, and a gains mapping or file given to the registry is laid over this one
+# (a key it leaves out takes the value here). Every key is validated: a key not listed here is an
+# error. Per-axis vectors are [surge, sway, yaw] in the body FRD frame (a single number is used
+# for all three axes). Equation numbers are the paper's LaTeX labels (docs/control-law.md).
 # Build a controller with autopilot.control.registry.build_controller("BB+BSMC", model, gains).
 
 kinematic:                    # outer loop, paper eq. 8 (CB) and eq. 11 (BB)
@@ -14,20 +17,20 @@ kinematic:                    # outer loop, paper eq. 8 (CB) and eq. 11 (BB)
     D: [1.0, 1.0, 1.0]        # lower bound magnitude of L (L > -D)
 
 dynamic:                      # inner loop, paper eq. 12-18
-  Gamma: [1.0, 1.0, 1.0]      # 1/s, sliding surface S = e_dot + 2 Gamma e + Gamma^2 int e
+  Gamma: [1.0, 1.0, 1.0]      # 1/s, sliding surface S = e_dot + 2 Gamma e + Gamma^2 int e (eq. 12)
   k_s: [1.0, 1.0, 1.0]        # 1/s, e_ddot = k_s e_dot in the equivalent control (eq. 16)
-  soft_start_sigma: 0.5       # s, tau_c = tau (1 - exp(-t / sigma)) from engage; 0 = off
+  soft_start_sigma: 0.5       # s, tau_c = tau (1 - exp(-t / sigma)) from engage (§4); 0 = off
   accel_source: estimate      # V_a_dot: "estimate" (estimator's nu_dot, else model) | "model" | "filtered"
   accel_time_constant: 0.05   # s, low-pass time constant used only by "filtered"
   anti_windup:                # (also accepted: just the mode, or true/false)
     mode: conditional         # "conditional": freeze int e on an axis the allocator saturated | "off"
     tolerance: 1.0e-6         # relative shortfall |tau_cmd - tau_achieved| / (1 + |tau_cmd|) that counts as saturated
-  smc:                        # SMC: tau = tau_eq + k sgn(S)
+  smc:                        # SMC: tau = tau_eq + k sgn(S) (eq. chat, printed 21)
     k: [2.0, 2.0, 0.2]        # N, N, N m
-  sat:                        # SAT: tau = tau_eq + clip(k_sat S, -limit, limit)
+  sat:                        # SAT: tau = tau_eq + clip(k_sat S, -limit, limit) (eq. sat, printed 22)
     k_sat: [3.0, 3.0, 3.0]    # N s/m, N s/m, N m s (per unit of S)
     limit: [1.0, 1.0, 0.03]   # N, N, N m (B_4 = D_4 of the saturation)
-  bsmc:                       # BSMC: tau = tau_eq + L_4, L_4 a shunting model driven by S
+  bsmc:                       # BSMC: tau = tau_eq + L_4, L_4 a shunting model driven by S (eq. 18)
     A: [3.0, 3.0, 3.0]        # 1/s, passive decay rate
     B: [1.0, 1.0, 1.0]        # N, N, N m, upper bound of L_4
     D: [1.0, 1.0, 1.0]        # N, N, N m, lower bound magnitude of L_4

@@ -15,10 +15,11 @@ services:
   autopilot:
     build: {context: .., dockerfile: docker/Dockerfile}
     depends_on: [sitl, zenoh-router]
+    # The bundled config/service.yaml (inside the package). For your own YAML, mount it and set
+    # UUV_AUTOPILOT_CONFIG, e.g.  volumes: ["./my-config:/config:ro"]
+    #                             environment: {UUV_AUTOPILOT_CONFIG: /config}
     command:
       - run
-      - --config
-      - /app/config/service.yaml
       - --vehicle-address
       - sitl:14551
       - --zenoh-connect

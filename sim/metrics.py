@@ -1,4 +1,4 @@
-"""The study's metrics (CONTROL.md, "What the study must show, as numbers").
+"""The study's metrics (docs/control-law.md, "What the study measures").
 
 Pure functions on logged arrays. Time is always axis 0: a signal is ``(n,)``, ``(n, 3)`` or
 ``(n, N, 3)`` (a batch of N vehicles), sampled at the times ``t`` (s, shape ``(n,)``, strictly

@@ -12,7 +12,7 @@ model and the runner take a leading vehicle axis, so one controller call steps N
 
 The same N relative offsets and headings are used on every path (one draw per seed), and every
 law of a path sees the very same N starts, so laws are compared start by start. Per vehicle the
-metrics are exactly the study's (``RunLog.metrics``, CONTROL.md), summarised per run and axis as
+metrics are exactly the study's (``RunLog.metrics``, docs/control-law.md), summarised per run and axis as
 median, 95th percentile (linear interpolation) and max. ``vc_initial`` is signed; its summary is of
 ``|V_c at engage|`` (the median of a signed jump over symmetric headings means nothing).
 
@@ -422,7 +422,8 @@ def _start(result: MonteCarloResult, path: str, i: int) -> str:
 
 
 def population_claims(result: MonteCarloResult) -> list[Claim]:
-    """The paper's claims (CONTROL.md, last section), start by start over the population, per path:
+    """The paper's claims (docs/control-law.md, "What the study measures"), start by start over
+    the population, per path:
 
     - BB's speed jump bound (``bb_jump_bound``) holds for every start and every BB law (and how
       many of CB's starts exceed it);

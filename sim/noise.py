@@ -1,4 +1,4 @@
-"""The paper's process and measurement noise (paper §4.3, CONTROL.md "Estimation"), seeded.
+"""The paper's process and measurement noise (paper §4.3, docs/estimator.md), seeded.
 
 Per sampling step k (dt = 0.01 s in the paper), with ``x = [x, y, psi, u, v, r]`` (NED pose m, m,
 rad; body FRD velocity m/s, m/s, rad/s):

@@ -28,14 +28,12 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from autopilot.allocation.geometry import PLANAR_AXES, ThrusterLayout, load_layout
+from autopilot.ardusub.rc import PWM_MAX, PWM_MIN, PWM_NEUTRAL
 from autopilot.vehicle.model import VehicleModel, body_to_ned, load_vehicle, wrap_angle
 from sim.noise import PAPER_NOISE
 
 Array = NDArray[np.float64]
 
-PWM_MIN = 1100.0
-PWM_MAX = 1900.0
-PWM_NEUTRAL = 1500.0
 DEFAULT_PHYSICS_RATE = 200.0       # Hz
 DEFAULT_THRUSTER_TIME_CONSTANT = 0.1  # s: order of a T200's spin-up to a step command
 

@@ -1,7 +1,7 @@
 """The ``compare`` command: the paper's comparison study (paper §4, Figs. 4-12), measured.
 
-``uuv-autopilot compare [--duration S] [--dt DT] [--settle S] [--seed N] [--json PATH]
-[--plots DIR] [--vehicle NAME] [RUN ...]``
+``uuv-autopilot compare [--duration S] [--dt DT] [--settle S] [--seed N] [--claim-seeds N]
+[--json PATH] [--plots DIR] [--vehicle NAME] [--jobs N] [RUN ...]``
 
 Runs, by default all of them:
 
@@ -11,6 +11,18 @@ Runs, by default all of them:
   the paper's process and measurement noise (``sim/noise.py``), through the state estimator, and
   fed the raw noisy measurements (the law then takes e_dot from its own model-predicted
   acceleration, never from a raw difference). One seed for all four, so they share the noise.
+
+These are the paper's runs (the table, the JSON's ``runs``). The claims over seeds and V_c_dot
+sources fly more, the *claim runs* (the JSON's ``claim_runs``; ``--claim-seeds N``, default 5 for
+the full study and 0, none, when RUNs are named):
+
+- ``circle-noisy/<LAW>/vc_dot=<SOURCE>/seed=<K>`` for CB+SAT, BB+BSMC, BB+SAT and CB+BSMC, the
+  kinematic option ``vc_dot_source`` analytic and filtered, seeds K = ``--seed`` .. ``--seed`` +
+  N - 1 (each run its own estimator and noise stream);
+- ``<path>/<LAW>/vc_dot=<SOURCE>`` for BB+SAT and CB+SAT, noiseless on both paths, both sources.
+
+A claim run equal to a paper run (same path, law, seed and the V_c_dot source the gains file
+configures) is not flown twice: it is that paper run's log, under its claim-run name.
 
 A RUN is ``<path>/<LAW>``, a law alone (``BB+BSMC``: the straight and the circle) or a path alone
 (``circle``: every law on it). Output: a Markdown table of the metrics (``sim/metrics.py``) on
@@ -60,6 +72,14 @@ if TYPE_CHECKING:
     from autopilot.guidance.paths import ReferencePath
 
 LAWS: tuple[str, ...] = ("CB+SMC", "BB+SMC", "BB+SAT", "BB+BSMC", "CB+SAT")
+CLAIM_NOISY_LAWS: tuple[str, ...] = ("CB+SAT", "BB+BSMC", "BB+SAT", "CB+BSMC")
+"""The laws of the noisy claim runs: the paper's pair and the two cross pairings."""
+SAT_LAWS: tuple[str, ...] = ("BB+SAT", "CB+SAT")
+"""The laws of the noiseless claim runs (where does SAT chatter, with either V_c_dot source)."""
+VC_DOT_SOURCES: tuple[str, ...] = ("analytic", "filtered")
+"""The kinematic option ``vc_dot_source`` (autopilot.control.kinematic), both flown by the claims."""
+DEFAULT_CLAIM_SEEDS = 5
+"""Seeds of the claims over seeds when the full study runs (``--claim-seeds``)."""
 NOISELESS_PATHS: tuple[str, ...] = ("straight", "circle")
 NOISY_PATHS: tuple[str, ...] = ("circle-noisy", "circle-noisy-raw")
 RAW_PATHS: tuple[str, ...] = ("circle-noisy-raw",)
@@ -69,6 +89,8 @@ log = logging.getLogger(__name__)
 
 CONVERGED_M = 0.25
 """A run "converges" if its final and its after-settle RMS position errors are below this (m)."""
+CHATTER_PER_S = 1.0
+"""An axis "chatters" if its torque reverses at least this often (reversals/s)."""
 
 
 class StudyError(ValueError):
@@ -77,14 +99,23 @@ class StudyError(ValueError):
 
 @dataclass(frozen=True)
 class RunSpec:
-    """One run of the study: the path (or noisy scenario) name and the law, e.g. circle, BB+BSMC."""
+    """One run of the study: the path (or noisy scenario) name and the law, e.g. circle, BB+BSMC;
+    for a claim run also the kinematic ``vc_dot_source`` and (noisy) the seed, else None: the gains
+    file's source and the study's seed."""
 
     path: str
     law: str
+    vc_dot: str | None = None
+    seed: int | None = None
 
     @property
     def name(self) -> str:
-        return f"{self.path}/{self.law}"
+        name = f"{self.path}/{self.law}"
+        if self.vc_dot is not None:
+            name += f"/vc_dot={self.vc_dot}"
+        if self.seed is not None:
+            name += f"/seed={self.seed}"
+        return name
 
     @functools.cached_property
     def noisy(self) -> bool:
@@ -126,6 +157,16 @@ def select_runs(names: Sequence[str]) -> list[RunSpec]:
     return [s for s in everything if s in chosen]
 
 
+def claim_runs(config: StudyConfig) -> list[RunSpec]:
+    """The claim runs of ``config`` (none when ``claim_seeds`` is 0): the noiseless SAT runs with
+    both V_c_dot sources, then the noisy circle for :data:`CLAIM_NOISY_LAWS` per source and seed."""
+    if config.claim_seeds <= 0:
+        return []
+    clean = [RunSpec(p, law, src) for law in SAT_LAWS for src in VC_DOT_SOURCES for p in NOISELESS_PATHS]
+    return clean + [RunSpec("circle-noisy", law, src, seed) for src in VC_DOT_SOURCES
+                    for law in CLAIM_NOISY_LAWS for seed in config.claim_seed_list]
+
+
 def _unknown_run(name: str) -> str:
     return (f"unknown run {name!r}: give PATH/LAW, a LAW or a PATH; paths: "
             f"{', '.join(NOISELESS_PATHS)} (laws {', '.join(LAWS)}), {', '.join(NOISY_PATHS)} "
@@ -143,6 +184,11 @@ class StudyConfig:
     seed: int = 0
     noise: NoiseModel = PAPER_NOISE
     gains: str | None = None  # controller gains YAML; None = config/controller.yaml
+    claim_seeds: int = 0  # seeds of the claims over seeds (seed .. seed + claim_seeds - 1); 0 = none
+
+    @property
+    def claim_seed_list(self) -> list[int]:
+        return list(range(self.seed, self.seed + max(0, self.claim_seeds)))
 
     def validate(self) -> None:
         for label, value in (("duration", self.duration), ("dt", self.dt)):
@@ -152,6 +198,8 @@ class StudyConfig:
             raise StudyError(f"--dt {self.dt} s is longer than --duration {self.duration} s")
         if not (np.isfinite(self.settle) and self.settle >= 0):
             raise StudyError(f"--settle must be a number of seconds >= 0, got {self.settle}")
+        if self.claim_seeds < 0:
+            raise StudyError(f"--claim-seeds must be >= 0 (0: no claim runs), got {self.claim_seeds}")
 
     def effective(self) -> StudyConfig:
         """This config, with a settle time at or beyond the end of the runs moved to half the
@@ -171,7 +219,20 @@ class StudyConfig:
                 "converged_below_m": CONVERGED_M,
                 "controller_gains": self.gains or "config/controller.yaml",
                 "estimator": "autopilot.estimation.StateEstimator, config/estimator.yaml",
-                "raw_runs_accel_source": "model"}
+                "raw_runs_accel_source": "model",
+                "claim_seeds": self.claim_seed_list, "claim_chatter_per_s": CHATTER_PER_S}
+
+
+@dataclass(frozen=True)
+class ClaimRuns:
+    """The claim runs of a study (module docstring), keyed by run name, and what the claims need to
+    split a yaw torque: ``vc_dot_gain`` = M (1 + k_s / (2 Gamma)), per axis, the factor of V_c_dot
+    in tau_eq (``autopilot.control.dynamic``)."""
+
+    seeds: tuple[int, ...]
+    metrics: Mapping[str, RunMetrics]
+    logs: Mapping[str, RunLog]
+    vc_dot_gain: np.ndarray | None = None
 
 
 @dataclass(frozen=True)
@@ -180,11 +241,15 @@ class StudyResult:
     logs: Mapping[str, RunLog]
     metrics: Mapping[str, RunMetrics]
     wall_time_s: float
+    claim_runs: ClaimRuns | None = None
 
     def as_json(self) -> dict[str, object]:
-        """The documented layout: ``{"runs": {name: {metric: value}}, "config": {...}}``."""
+        """The documented layout: ``{"runs": {name: {metric: value}}, "config": {...},
+        "claim_runs": {name: {metric: value}}}`` (``claim_runs`` empty without claim seeds)."""
+        extra = {} if self.claim_runs is None else self.claim_runs.metrics
         return {"runs": {name: m.as_json() for name, m in self.metrics.items()},
-                "config": {**self.config.as_json(), "wall_time_s": self.wall_time_s}}
+                "config": {**self.config.as_json(), "wall_time_s": self.wall_time_s},
+                "claim_runs": {name: m.as_json() for name, m in extra.items()}}
 
 
 # --- the pieces the study is built from (control, guidance, estimation) ------------------------
@@ -196,15 +261,18 @@ def _paths() -> dict[str, Callable[[], ReferencePath]]:
 
 
 def _controller(law: str, model: VehicleModel, raw_measurements: bool,
-                gains_path: str | None = None) -> HybridController:
+                gains_path: str | None = None, vc_dot_source: str | None = None) -> HybridController:
     """The law by name with the gains of config/controller.yaml; fed raw measurements, it takes
-    V_a_dot from its own model prediction (``dynamic.accel_source: model``), never a raw difference."""
+    V_a_dot from its own model prediction (``dynamic.accel_source: model``), never a raw difference.
+    ``vc_dot_source`` (a claim run) overrides the file's ``kinematic.vc_dot_source``."""
     from autopilot.control import build_controller, load_gains
     from autopilot.control.registry import default_gains_path
 
     gains = copy.deepcopy(load_gains(gains_path))
     if raw_measurements:
         gains.setdefault("dynamic", {})["accel_source"] = "model"
+    if vc_dot_source is not None:
+        gains.setdefault("kinematic", {})["vc_dot_source"] = vc_dot_source
     return build_controller(law, model, gains, source=str(gains_path or default_gains_path()))
 
 
@@ -260,20 +328,36 @@ def run_study(specs: Sequence[RunSpec], config: StudyConfig, progress_stream: Te
     of all in one RK4 call. With ``jobs`` > 1 the runs are shared out over that many worker
     processes, balanced by their measured cost (a run through the estimator costs about four
     noiseless ones); every run gives the same numbers either way (each has its own seeded noise).
+    The claim runs of ``config.claim_seeds`` (:func:`claim_runs`) fly with them, those equal to
+    one of ``specs`` taken from it.
     """
     config.validate()
     config = config.effective()
     if jobs < 1:
         raise StudyError(f"--jobs must be >= 1, got {jobs}")
     try:
-        load_vehicle(config.vehicle)
+        model = load_vehicle(config.vehicle)
     except (ConfigError, ValueError) as exc:
         raise StudyError(str(exc)) from exc
+    extra = claim_runs(config)
+    same: dict[RunSpec, RunSpec] = {}
+    vc_dot_gain = None
+    if extra:
+        reference = _controller("BB+BSMC", model, False, config.gains)
+        configured = reference.kinematic.vc_dot_source
+        dyn = reference.dynamic
+        vc_dot_gain = np.asarray(model.inertia, dtype=float) * (1.0 + dyn.k_s / (2.0 * dyn.Gamma))
+        paper = set(specs)
+        for spec in extra:
+            twin = RunSpec(spec.path, spec.law)
+            if spec.vc_dot == configured and spec.seed in (None, config.seed) and twin in paper:
+                same[spec] = twin
+    flown = list(specs) + [s for s in extra if s not in same]
     bar = ProgressBar(round(config.duration / config.dt) + 1, progress_stream,
-                      label=f"{len(specs)} runs")
+                      label=f"{len(flown)} runs")
     t0 = time.perf_counter()
     try:
-        parts = _share_out(specs, jobs)
+        parts = _share_out(flown, jobs)
         if len(parts) == 1:
             logs = _fly(parts[0], config, bar.report)
         else:
@@ -285,18 +369,25 @@ def run_study(specs: Sequence[RunSpec], config: StudyConfig, progress_stream: Te
     wall = time.perf_counter() - t0
     ordered = {s.name: logs[s.name] for s in specs}
     metrics = {name: log.metrics(config.settle) for name, log in ordered.items()}
-    return StudyResult(config, ordered, metrics, wall)
+    claims = None
+    if extra:
+        claim_logs = {s.name: logs[same.get(s, s).name] for s in extra}
+        claim_metrics = {s.name: metrics[same[s].name] if s in same
+                         else claim_logs[s.name].metrics(config.settle) for s in extra}
+        claims = ClaimRuns(tuple(config.claim_seed_list), claim_metrics, claim_logs, vc_dot_gain)
+    return StudyResult(config, ordered, metrics, wall, claims)
 
 
 def _units(specs: Sequence[RunSpec]) -> list[list[RunSpec]]:
-    """The runs grouped as they are flown: the noiseless runs of a law together, noisy runs alone."""
-    batches: dict[str, list[RunSpec]] = {}
+    """The runs grouped as they are flown: the noiseless runs of a law (and V_c_dot source)
+    together, noisy runs alone."""
+    batches: dict[tuple[str, str | None], list[RunSpec]] = {}
     units: list[list[RunSpec]] = []
     for spec in specs:
         if spec.noisy:
             units.append([spec])
         else:
-            batches.setdefault(spec.law, []).append(spec)
+            batches.setdefault((spec.law, spec.vc_dot), []).append(spec)
     return list(batches.values()) + units
 
 
@@ -341,13 +432,14 @@ def _fly(specs: Sequence[RunSpec], config: StudyConfig,
     for unit in units:
         spec = unit[0]
         if not spec.noisy:
-            setups.append(RunSetup(_controller(spec.law, model, False, config.gains),
+            setups.append(RunSetup(_controller(spec.law, model, False, config.gains, spec.vc_dot),
                                    path_for(tuple(s.path for s in unit)), np.zeros((len(unit), 6))))
         else:
             raw = spec.raw_measurements
-            setups.append(RunSetup(_controller(spec.law, model, raw, config.gains), path_for(("circle",)),
-                                   np.zeros((1, 6)), estimator=None if raw else [_estimator(model)],
-                                   noise=config.noise, seed=config.seed))
+            setups.append(RunSetup(_controller(spec.law, model, raw, config.gains, spec.vc_dot),
+                                   path_for(("circle",)), np.zeros((1, 6)),
+                                   estimator=None if raw else [_estimator(model)], noise=config.noise,
+                                   seed=config.seed if spec.seed is None else spec.seed))
     results = run_many(model, setups, config.duration, config.dt, progress=progress)
     logs: dict[str, RunLog] = {}
     for log, unit in zip(results, units, strict=True):
@@ -463,8 +555,9 @@ def _verdict(holds: np.ndarray) -> str:
 
 
 def evaluate_claims(metrics: Mapping[str, RunMetrics], logs: Mapping[str, RunLog] | None = None,
-                    settle: float = DEFAULT_SETTLE_S) -> list[Claim]:
-    """The paper's claims (CONTROL.md, last section) checked against the measured metrics.
+                    settle: float = DEFAULT_SETTLE_S, claim_runs: ClaimRuns | None = None) -> list[Claim]:
+    """The paper's claims (docs/control-law.md, "What the study measures") checked against the
+    measured metrics.
 
     - BB removes CB's speed jump: max-axis |V_c at engage| of BB below a fifth of CB's, same
       dynamic law (SMC, else SAT, else BSMC), per path.
@@ -478,6 +571,9 @@ def evaluate_claims(metrics: Mapping[str, RunMetrics], logs: Mapping[str, RunLog
     - The estimator smooths the torque: TV(tau)/s through the estimator below raw, per law and axis.
     - Every noiseless run tracks the path: final and after-settle RMS position errors below
       CONVERGED_M; for the noisy runs the errors are reported, not judged (the paper claims none).
+
+    Over the seeds and V_c_dot sources of ``claim_runs`` (each "not measured" without them):
+    :func:`seed_claims`.
     """
     claims: list[Claim] = []
     for path in NOISELESS_PATHS:
@@ -506,7 +602,232 @@ def evaluate_claims(metrics: Mapping[str, RunMetrics], logs: Mapping[str, RunLog
         claims.append(Claim("tracking under noise (reported, not claimed by the paper)", "info",
                             "; ".join(f"{n} RMSE after settle {_fmt(metrics[n].pos_rmse_after_settle)} m"
                                       for n in noisy)))
+    return claims + seed_claims(claim_runs, settle)
+
+
+# --- the claims over seeds and V_c_dot sources (the claim runs) ---------------------------------
+
+def seed_claims(runs: ClaimRuns | None, settle: float = DEFAULT_SETTLE_S) -> list[Claim]:
+    """What the paper's claims about yaw under noise and about SAT's chattering really say, measured
+    on the claim runs (``claim_runs``) over their seeds and both V_c_dot sources:
+
+    - per source, the yaw TV(tau)/s of each of CB+SAT, BB+BSMC, BB+SAT, CB+BSMC on the noisy circle
+      (through the estimator): median and range over the seeds ("info");
+    - per source, BB+BSMC's yaw TV(tau)/s below half of CB+SAT's: the ratio per seed and the number
+      of seeds where it holds (yes: every seed, partly: some, NO: none);
+    - per source, the kinematic law and not the dynamic law sets it: per seed, exchanging the
+      kinematic law (BB/CB, with SAT and with BSMC) changes the yaw TV in the same direction and by a
+      larger factor than exchanging the dynamic law (BSMC/SAT, with BB and with CB) does;
+    - (analytic, needs the logs) the V_c_dot term of BB+BSMC's yaw tau_eq, M_N (1 + k_s / (2 Gamma))
+      r_c_dot, has under a quarter of its yaw TV(tau)/s (per seed); CB+SAT's split for contrast;
+    - (needs the logs) CB's analytic r_c_dot = r_r_dot + k_b (r_r - r) cancels most of the yaw
+      torque's sensitivity to the yaw-rate estimate and a filtered V_c_dot does not: per seed, the
+      least-squares slope of the step increments of tau_N on those of the estimated r after the
+      settle time, CB+SAT's below half of BB+BSMC's with the analytic V_c_dot and above with the
+      filtered one;
+    - noiseless, per source, where SAT chatters (an axis reversing at least CHATTER_PER_S times a
+      second) in the BB+SAT and CB+SAT runs whose yaw chatters: with the filtered V_c_dot in yaw
+      only (the paper's Fig. 7), with the analytic one on every axis.
+    """
+    seeds = () if runs is None else tuple(runs.seeds)
+    over = _seeds_text(seeds)
+    claims: list[Claim] = []
+    for src in VC_DOT_SOURCES:
+        claims.append(_yaw_tv_spread_claim(runs, src, over))
+    for src in VC_DOT_SOURCES:
+        claims.append(_yaw_ratio_claim(runs, src, over))
+    for src in VC_DOT_SOURCES:
+        claims.append(_kinematic_decides_claim(runs, src, over))
+    claims.append(_vc_dot_term_claim(runs, over))
+    claims.append(_yaw_rate_cancellation_claim(runs, settle, over))
+    for src in ("filtered", "analytic"):
+        claims.append(_sat_chatter_where_claim(runs, src))
     return claims
+
+
+def _seeds_text(seeds: Sequence[int]) -> str:
+    if not seeds:
+        return "seeds"
+    if len(seeds) == 1:
+        return f"seed {seeds[0]}"
+    return f"{len(seeds)} seeds {seeds[0]}-{seeds[-1]}"
+
+
+def _not_measured(text: str) -> Claim:
+    return Claim(text, "not measured", "needs the claim runs (--claim-seeds > 0)")
+
+
+def _noisy_name(law: str, src: str, seed: int) -> str:
+    return RunSpec("circle-noisy", law, src, seed).name
+
+
+def _per_seed(runs: ClaimRuns | None, law: str, src: str,
+              value: Callable[[ClaimRuns, str], float]) -> np.ndarray | None:
+    """``value(runs, run name)`` of ``law`` with ``src`` on the noisy circle, one per seed; None if a
+    run is missing."""
+    if runs is None or not runs.seeds:
+        return None
+    names = [_noisy_name(law, src, k) for k in runs.seeds]
+    if not all(n in runs.metrics for n in names):
+        return None
+    return np.array([value(runs, n) for n in names])
+
+
+def _yaw_tvs(runs: ClaimRuns | None, src: str) -> dict[str, np.ndarray] | None:
+    """Yaw TV(tau)/s per claim law (one value per seed), None if a run is missing."""
+    out = {}
+    for law in CLAIM_NOISY_LAWS:
+        tv = _per_seed(runs, law, src, lambda r, n: float(r.metrics[n].tau_tv_per_s[2]))
+        if tv is None:
+            return None
+        out[law] = tv
+    return out
+
+
+def _spread(x: np.ndarray) -> str:
+    """Median and range: ``3.0 (2.9 to 3.1)``, or the value alone for one seed."""
+    if x.size == 1:
+        return _fmt(float(x[0]))
+    return f"{_fmt(float(np.median(x)))} ({_fmt(float(x.min()))} to {_fmt(float(x.max()))})"
+
+
+def _count(holds: np.ndarray) -> str:
+    return f"{int(np.count_nonzero(holds))} of {holds.size} seeds"
+
+
+def _yaw_tv_spread_claim(runs: ClaimRuns | None, src: str, over: str) -> Claim:
+    text = (f"under noise (estimator), yaw TV(tau)/s per law, median (range) over {over} "
+            f"({src} V_c_dot)")
+    tvs = _yaw_tvs(runs, src)
+    if tvs is None:
+        return _not_measured(text)
+    return Claim(text, "info", ", ".join(f"{law} {_spread(tv)}" for law, tv in tvs.items()) + " N m/s")
+
+
+def _yaw_ratio_claim(runs: ClaimRuns | None, src: str, over: str) -> Claim:
+    text = (f"under noise (estimator), BB+BSMC's yaw moment varies less than half as much as CB+SAT's "
+            f"({src} V_c_dot, {over})")
+    tvs = _yaw_tvs(runs, src)
+    if tvs is None or runs is None:
+        return _not_measured(text)
+    ratio = tvs["BB+BSMC"] / tvs["CB+SAT"]
+    holds = ratio < 0.5
+    per_seed = ", ".join(f"{k}: {_fmt(float(r))}" for k, r in zip(runs.seeds, ratio, strict=True))
+    return Claim(text, _verdict(holds),
+                 f"below 1/2 in {_count(holds)}; yaw TV(tau)/s BB+BSMC / CB+SAT per seed {per_seed}; "
+                 f"BB+BSMC {_spread(tvs['BB+BSMC'])} vs CB+SAT {_spread(tvs['CB+SAT'])} N m/s")
+
+
+def _kinematic_decides_claim(runs: ClaimRuns | None, src: str, over: str) -> Claim:
+    text = (f"under noise the kinematic law, not the dynamic law, sets the yaw TV(tau)/s "
+            f"({src} V_c_dot, {over})")
+    tvs = _yaw_tvs(runs, src)
+    if tvs is None:
+        return _not_measured(text)
+    kin = np.stack([tvs["BB+SAT"] / tvs["CB+SAT"], tvs["BB+BSMC"] / tvs["CB+BSMC"]])
+    dyn = np.stack([tvs["BB+BSMC"] / tvs["BB+SAT"], tvs["CB+BSMC"] / tvs["CB+SAT"]])
+    same_way = np.all(kin > 1.0, axis=0) | np.all(kin < 1.0, axis=0)
+    holds = same_way & (np.min(np.abs(np.log(kin)), axis=0) > np.max(np.abs(np.log(dyn)), axis=0))
+    med = [_fmt(float(np.median(r))) for r in (*kin, *dyn)]
+    return Claim(text, _verdict(holds),
+                 f"in {_count(holds)}; median factor BB/CB {med[0]} with SAT, {med[1]} with BSMC vs "
+                 f"BSMC/SAT {med[2]} with BB, {med[3]} with CB; BB+SAT {_spread(tvs['BB+SAT'])} vs "
+                 f"CB+BSMC {_spread(tvs['CB+BSMC'])} N m/s")
+
+
+def _yaw_split(log: RunLog, gain: float) -> tuple[float, float, float]:
+    """TV/s of tau_N, of its V_c_dot term ``gain * r_c_dot`` (soft-started like tau) and of the rest."""
+    tau = log.tau[:, 2]
+    raw = log.internals["tau_raw"][:, 2]
+    soft = np.divide(tau, raw, out=np.ones_like(tau), where=raw != 0.0)
+    term = gain * log.internals["vc_dot"][:, 2] * soft
+
+    def tv(x: np.ndarray) -> float:
+        return float(total_variation_per_s(log.t, x))
+    return tv(tau), tv(term), tv(tau - term)
+
+
+def _yaw_splits(runs: ClaimRuns | None, law: str) -> np.ndarray | None:
+    """Per seed (rows): TV/s of tau_N, of its V_c_dot term and of the rest, analytic V_c_dot."""
+    if runs is None or runs.vc_dot_gain is None or not runs.seeds:
+        return None
+    names = [_noisy_name(law, "analytic", k) for k in runs.seeds]
+    if not all(n in runs.logs and {"tau_raw", "vc_dot"} <= set(runs.logs[n].internals) for n in names):
+        return None
+    gain = float(np.asarray(runs.vc_dot_gain)[2])
+    return np.array([_yaw_split(runs.logs[n], gain) for n in names])
+
+
+def _vc_dot_term_claim(runs: ClaimRuns | None, over: str) -> Claim:
+    text = ("under noise, BB's V_c_dot term has under a quarter of BB+BSMC's yaw TV(tau)/s, the rest "
+            f"coming from the inner loop's other terms (analytic V_c_dot, {over})")
+    bb, cb = _yaw_splits(runs, "BB+BSMC"), _yaw_splits(runs, "CB+SAT")
+    if bb is None or cb is None:
+        return _not_measured(text)
+    holds = bb[:, 1] < 0.25 * bb[:, 0]
+    return Claim(text, _verdict(holds),
+                 f"in {_count(holds)}; TV/s of M_N (1 + k_s/(2 Gamma)) r_c_dot {_spread(bb[:, 1])}, of the "
+                 f"rest {_spread(bb[:, 2])}, of tau_N {_spread(bb[:, 0])} N m/s; CB+SAT's: term "
+                 f"{_spread(cb[:, 1])}, rest {_spread(cb[:, 2])}, tau_N {_spread(cb[:, 0])} (they cancel)")
+
+
+def _yaw_rate_sensitivity(log: RunLog, settle: float) -> float:
+    """Least-squares slope of the step increments of tau_N on those of the estimated yaw rate
+    after the settle time (N m s): how much of the yaw-rate estimate's noise the torque passes."""
+    keep = log.t >= log.t[0] + settle
+    d_tau = np.diff(log.tau[keep, 2])
+    d_r = np.diff(log.estimate[keep, 5])
+    denom = float(d_r @ d_r)
+    return float(d_tau @ d_r) / denom if denom > 0.0 else float("nan")
+
+
+def _yaw_rate_cancellation_claim(runs: ClaimRuns | None, settle: float, over: str) -> Claim:
+    text = ("under noise, CB's analytic r_c_dot = r_r_dot + k_b (r_r - r) cancels most of the yaw torque's "
+            f"sensitivity to the yaw-rate estimate, a filtered V_c_dot does not ({over})")
+    slopes: dict[tuple[str, str], np.ndarray] = {}
+    for law in ("CB+SAT", "BB+BSMC"):
+        for src in VC_DOT_SOURCES:
+            value = _per_seed(runs, law, src, lambda r, n: _yaw_rate_sensitivity(r.logs[n], settle)
+                              if n in r.logs else float("nan"))
+            if value is None or not np.all(np.isfinite(value)):
+                return _not_measured(text)
+            slopes[law, src] = value
+    analytic = slopes["CB+SAT", "analytic"] / slopes["BB+BSMC", "analytic"]
+    filtered = slopes["CB+SAT", "filtered"] / slopes["BB+BSMC", "filtered"]
+    holds = (analytic < 0.5) & (filtered > 0.5)
+    cancelled = 100.0 * (1.0 - float(np.median(analytic)))
+    return Claim(text, _verdict(holds),
+                 f"in {_count(holds)}; d tau_N / d r_hat (least squares of step increments after settle) "
+                 f"analytic CB+SAT {_spread(slopes['CB+SAT', 'analytic'])} vs BB+BSMC "
+                 f"{_spread(slopes['BB+BSMC', 'analytic'])} N m s (median {cancelled:.0f}% cancelled), "
+                 f"filtered {_spread(slopes['CB+SAT', 'filtered'])} vs "
+                 f"{_spread(slopes['BB+BSMC', 'filtered'])}")
+
+
+def _sat_chatter_where_claim(runs: ClaimRuns | None, src: str) -> Claim:
+    if src == "filtered":
+        text = "with a filtered V_c_dot SAT chatters in yaw only, as in the paper's Fig. 7 (noiseless)"
+    else:
+        text = ("with the analytic V_c_dot SAT's yaw chatter leaks into X and Y through the measured "
+                "u, v, r (noiseless)")
+    names = [RunSpec(p, law, src).name for law in SAT_LAWS for p in NOISELESS_PATHS]
+    if runs is None or not all(n in runs.metrics for n in names):
+        return _not_measured(text)
+    holds, seen, calm = [], [], []
+    for name in names:
+        rev = np.asarray(runs.metrics[name].tau_reversals_per_s)
+        chatters = rev >= CHATTER_PER_S
+        if not chatters[2]:
+            calm.append(name)
+            continue
+        holds.append(bool(chatters.all()) if src == "analytic" else not chatters[0] and not chatters[1])
+        seen.append(f"{name} {_triple(rev)}")
+    if not holds:
+        return Claim(text, "NO", f"no SAT run chatters in yaw (>= {_fmt(CHATTER_PER_S)} reversals/s)")
+    quiet = f"; no axis chatters in {', '.join(calm)}" if calm else ""
+    return Claim(text, _verdict(np.array(holds)),
+                 f"in {sum(holds)} of {len(holds)} runs chattering in yaw; reversals/s X/Y/N "
+                 f"{', '.join(seen)}{quiet} (chatter: >= {_fmt(CHATTER_PER_S)}/s)")
 
 
 def _triple(v: np.ndarray) -> str:
@@ -578,10 +899,13 @@ def _convergence_claim(metrics: Mapping[str, RunMetrics]) -> Claim:
 
 def format_report(result: StudyResult) -> str:
     claims = "\n".join(c.line() for c in evaluate_claims(result.metrics, result.logs,
-                                                              result.config.settle))
+                                                              result.config.settle, result.claim_runs))
     cfg = result.config
+    extra = result.claim_runs
+    also = (f", plus {len(extra.metrics)} claim runs ({_seeds_text(extra.seeds)}, V_c_dot "
+            f"{' and '.join(VC_DOT_SOURCES)})") if extra is not None else ""
     return (f"{format_table(result.metrics)}\n\n"
-            f"{len(result.metrics)} runs, {cfg.duration:g} s at dt {cfg.dt:g} s on {cfg.vehicle}, "
+            f"{len(result.metrics)} runs{also}, {cfg.duration:g} s at dt {cfg.dt:g} s on {cfg.vehicle}, "
             f"settle {cfg.settle:g} s, seed {cfg.seed}; {result.wall_time_s:.1f} s wall time\n\n"
             f"## Claims of the paper, measured\n{claims}")
 
@@ -597,6 +921,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--settle", type=float, default=DEFAULT_SETTLE_S,
                         help="end of the transient for the position RMSE, s (default 20)")
     parser.add_argument("--seed", type=int, default=0, help="seed of the noisy runs (default 0)")
+    parser.add_argument("--claim-seeds", type=int, default=None, metavar="N",
+                        help="seeds SEED..SEED+N-1 of the claim runs (the noisy circle for CB+SAT, "
+                             "BB+BSMC, BB+SAT, CB+BSMC and the noiseless SAT runs, with the analytic and "
+                             f"the filtered V_c_dot); 0 = none (default {DEFAULT_CLAIM_SEEDS} for the "
+                             "full study, 0 when RUNs are named)")
     parser.add_argument("--vehicle", default="paper_uuv", help="vehicle model (default paper_uuv)")
     parser.add_argument("--gains", help="controller gains YAML (default config/controller.yaml)")
     parser.add_argument("--json", type=Path, help="write the metrics and config as JSON here")
@@ -607,8 +936,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    claim_seeds = args.claim_seeds
+    if claim_seeds is None:
+        claim_seeds = 0 if args.runs else DEFAULT_CLAIM_SEEDS
     config = StudyConfig(vehicle=args.vehicle, duration=args.duration, dt=args.dt, settle=args.settle,
-                         seed=args.seed, gains=args.gains)
+                         seed=args.seed, gains=args.gains, claim_seeds=claim_seeds)
     try:
         specs = select_runs(args.runs)
         config.validate()

@@ -1,4 +1,4 @@
-"""Dynamic laws SMC, SAT, BSMC (paper eq. 12-18, CONTROL.md): tau_eq, switching terms, soft start,
+"""Dynamic laws SMC, SAT, BSMC (paper eq. 12-18, docs/control-law.md): tau_eq, switching terms, soft start,
 anti-windup, the acceleration source, and the contract every law keeps."""
 
 from __future__ import annotations
@@ -13,6 +13,7 @@ from autopilot.control import (
     KinematicOutput,
     SlidingModeSat,
     SlidingModeSgn,
+    controller_settings,
 )
 from autopilot.state import Estimate, NonFiniteInputError
 from autopilot.vehicle.model import load_vehicle
@@ -22,13 +23,13 @@ PAPER = load_vehicle("paper_uuv")
 BLUEROV = load_vehicle("bluerov2")
 
 
+SETTINGS = controller_settings()  # the bundled config/controller.yaml: the paper's gains
+LAWS = {"SMC": SlidingModeSgn, "SAT": SlidingModeSat, "BSMC": BioinspiredSlidingMode}
+
+
 def make(kind: str, model=PAPER, **options):
-    if kind == "SMC":
-        return SlidingModeSgn(model, 1.0, 1.0, (2.0, 2.0, 0.2), **options)
-    if kind == "SAT":
-        return SlidingModeSat(model, 1.0, 1.0, 3.0, (1.0, 1.0, 0.03), **options)
-    return BioinspiredSlidingMode(model, 1.0, 1.0, (3.0, 3.0, 3.0), (1.0, 1.0, 1.0), (1.0, 1.0, 1.0),
-                                  **options)
+    """Law ``kind`` with the paper's gains and options, ``options`` overriding any of them."""
+    return LAWS[kind](model, **{**SETTINGS.dynamic, **SETTINGS.switching[kind], **options})
 
 
 KINDS = ["SMC", "SAT", "BSMC"]
@@ -53,11 +54,12 @@ def sample(k: int = 0, n: int | None = None, nu_dot: bool = False):
 def test_soft_start_scales_the_wrench_from_engage(kind):
     law = make(kind)
     tau, internals = law.step(*sample(), DT)
-    np.testing.assert_allclose(tau, internals["tau_raw"] * (1 - math.exp(-DT / 0.5)), rtol=1e-14)
+    sigma = law.soft_start_sigma
+    np.testing.assert_allclose(tau, internals["tau_raw"] * (1 - math.exp(-DT / sigma)), rtol=1e-14)
     for _ in range(1, 300):
         tau, internals = law.step(*sample(), DT)
     assert law.elapsed == pytest.approx(3.0)
-    np.testing.assert_allclose(tau, internals["tau_raw"] * (1 - math.exp(-3.0 / 0.5)), rtol=1e-12)
+    np.testing.assert_allclose(tau, internals["tau_raw"] * (1 - math.exp(-3.0 / sigma)), rtol=1e-12)
     off = make(kind, soft_start_sigma=0.0)
     tau, internals = off.step(*sample(), DT)
     np.testing.assert_array_equal(tau, internals["tau_raw"])
@@ -69,24 +71,25 @@ def test_switching_terms_are_sgn_saturation_and_bounded_shunting():
         est, cmd = sample()
         cmd = command(rng.normal(scale=30.0, size=3), rng.normal(scale=30.0, size=3))
         for kind in KINDS:
-            _, i = make(kind).step(est, cmd, DT)
+            law = make(kind)
+            _, i = law.step(est, cmd, DT)
             term = i["tau_raw"] - i["tau_eq"]
             if kind == "SMC":
-                np.testing.assert_allclose(term, [2.0, 2.0, 0.2] * np.sign(i["S"]), atol=1e-9)
+                np.testing.assert_allclose(term, law.k * np.sign(i["S"]), atol=1e-9)
             elif kind == "SAT":
-                np.testing.assert_allclose(term, np.clip(3.0 * i["S"], [-1, -1, -0.03], [1, 1, 0.03]),
+                np.testing.assert_allclose(term, np.clip(law.k_sat * i["S"], -law.limit, law.limit),
                                            atol=1e-9)
             else:
                 np.testing.assert_allclose(term, i["L_dyn"], atol=1e-9)
-                assert np.all(np.abs(i["L_dyn"]) <= 1.0)
+                assert np.all((i["L_dyn"] >= -law.D) & (i["L_dyn"] <= law.B))
 
 
 @pytest.mark.parametrize("model", [PAPER, BLUEROV], ids=["paper", "bluerov2"])
 def test_equivalent_control_gives_the_designed_velocity_error_dynamics(model):
     """With a negligible switching term (BSMC with B = D = 1e-9), tau_eq on the true plant gives
     (1 + k_s / (2 Gamma)) e_dot = -(Gamma / 2) e: with Gamma = k_s = 1, e(t) = e(0) exp(-t / 3)."""
-    law = BioinspiredSlidingMode(model, 1.0, 1.0, 3.0, 1e-9, 1e-9, soft_start_sigma=0.0,
-                                 accel_source="model")
+    law = make("BSMC", model, Gamma=1.0, k_s=1.0, B=1e-9, D=1e-9, soft_start_sigma=0.0,
+               accel_source="model")
     vc = np.array([0.5, -0.3, 0.2])
     state = np.zeros(6)
     tau = None
@@ -214,6 +217,6 @@ def test_inputs_not_mutated_batch_shape_fixed_and_bad_gains_rejected():
         with pytest.raises(ValueError):
             make("SMC", **bad)
     with pytest.raises(ValueError, match="Gamma"):
-        SlidingModeSgn(PAPER, 0.0, 1.0, 2.0)
+        make("SMC", Gamma=0.0)
     with pytest.raises(ValueError, match="limit"):
-        SlidingModeSat(PAPER, 1.0, 1.0, 3.0, (1.0, -1.0, 0.03))
+        make("SAT", limit=(1.0, -1.0, 0.03))

@@ -5,16 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from filterpy.kalman import ExtendedKalmanFilter
+from reference_models import velocity_rk4, velocity_rk4_with_transition
 from scipy.stats import chi2
 
-from autopilot.estimation.dynamic_ekf import (
-    DynamicEKF,
-    FloatModel,
-    velocity_rk4,
-    velocity_rk4_floats,
-    velocity_rk4_with_transition,
-    velocity_rk4_with_transition_floats,
-)
+from autopilot.estimation.dynamic_ekf import DynamicEKF, FloatModel
 from autopilot.estimation.measurements import MeasurementKind
 from autopilot.vehicle.model import load_vehicle
 
@@ -134,9 +128,8 @@ def test_float_rk4_and_transition_match_the_numpy_step(vehicle: str) -> None:
     rng = np.random.default_rng(8)
     for _ in range(100):
         nu, tau, h = rng.normal(0.0, 1.0, 3), rng.normal(0.0, 20.0, 3), rng.uniform(0.001, 0.05)
-        np.testing.assert_array_equal(velocity_rk4_floats(fm, tuple(nu), tuple(tau), h),
-                                      velocity_rk4(model, nu, tau, h))
-        nu_next, F = velocity_rk4_with_transition_floats(fm, tuple(nu), tuple(tau), h)
+        np.testing.assert_array_equal(fm.rk4(tuple(nu), tuple(tau), h), velocity_rk4(model, nu, tau, h))
+        nu_next, F = fm.rk4_with_transition(tuple(nu), tuple(tau), h)
         ref_next, ref_F = velocity_rk4_with_transition(model, nu, tau, h)
         np.testing.assert_allclose(nu_next, ref_next, rtol=1e-14, atol=1e-15)
         np.testing.assert_allclose(F, ref_F, rtol=1e-13, atol=1e-15)

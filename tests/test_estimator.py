@@ -13,6 +13,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import pytest
+from reference_models import velocity_rk4
 from scipy.stats import chi2
 
 from autopilot.config import ConfigError
@@ -26,7 +27,6 @@ from autopilot.estimation import (
     estimator_config_from_mapping,
     load_estimator_config,
 )
-from autopilot.estimation.dynamic_ekf import velocity_rk4
 from autopilot.vehicle.model import load_vehicle, rotation, wrap_angle
 
 K = MeasurementKind

@@ -43,7 +43,8 @@ def test_paper_paths_are_the_papers_formulas():
         np.testing.assert_allclose(s.sample(t).eta, [3 + 0.4 * t, 0.4 * t, math.radians(45)], atol=1e-14)
         circle_eta = [5 * math.cos(0.1 * t), 7 + 5 * math.sin(0.1 * t), 0.1 * t]
         np.testing.assert_allclose(c.sample(t).eta, circle_eta, atol=1e-14)
-        # CONTROL.md: u_r = 0, v_r = 0.5, r_r = 0.1 on the circle; straight: 0.4 sqrt 2 ahead.
+        # docs/control-law.md, Reference: u_r = 0, v_r = 0.5, r_r = 0.1 on the circle;
+        # straight: 0.4 sqrt 2 ahead.
         np.testing.assert_allclose(c.sample(t).body_velocity, [0.0, 0.5, 0.1], atol=1e-14)
         np.testing.assert_allclose(c.sample(t).body_acceleration, 0.0, atol=1e-14)
         np.testing.assert_allclose(s.sample(t).body_velocity, [0.4 * math.sqrt(2), 0.0, 0.0], atol=1e-14)

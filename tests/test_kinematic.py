@@ -1,4 +1,4 @@
-"""Kinematic laws CB (paper eq. 8) and BB (eq. 11) as CONTROL.md reads them."""
+"""Kinematic laws CB (paper eq. 8) and BB (eq. 11) as docs/control-law.md reads them."""
 
 from __future__ import annotations
 
@@ -9,17 +9,33 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from autopilot.control import BioinspiredBackstepping, ConventionalBackstepping, shunting_rate
+from autopilot.control import (
+    BioinspiredBackstepping,
+    ConventionalBackstepping,
+    controller_settings,
+    shunting_rate,
+)
 from autopilot.guidance import paper_circle, paper_straight
 from autopilot.state import Estimate, NonFiniteInputError, Reference
 from autopilot.vehicle.model import body_to_ned
 
 DT = 0.01
-K_A, K_B = 2.0, 1.0
+SETTINGS = controller_settings()  # the bundled config/controller.yaml: the paper's gains
+K_A, K_B = SETTINGS.kinematic["k_a"], SETTINGS.kinematic["k_b"]
+
+
+def cb(**options):
+    """CB with the paper's gains and options, ``options`` overriding any of them."""
+    return ConventionalBackstepping(**{**SETTINGS.kinematic, **options})
+
+
+def bb(**options):
+    """BB with the paper's gains, shunting model and options, ``options`` overriding any of them."""
+    return BioinspiredBackstepping(**{**SETTINGS.kinematic, **SETTINGS.shunting, **options})
 
 
 def laws(**options):
-    return [ConventionalBackstepping(K_A, K_B, **options), BioinspiredBackstepping(K_A, K_B, **options)]
+    return [cb(**options), bb(**options)]
 
 
 def fly_kinematics(law, path, eta0, t_end, dt=DT):
@@ -61,7 +77,7 @@ def test_perfect_tracking_gives_the_designed_error_dynamics(law, path):
 def test_cb_error_decays_exponentially_under_perfect_tracking():
     """Continuous perfect tracking (V_c re-evaluated inside every RK4 stage; CB keeps no state
     that V_c depends on): e(t) = e(0) exp(-diag(k_a, k_a, k_b) t)."""
-    law, path, dt = ConventionalBackstepping(K_A, K_B), paper_circle(), 0.01
+    law, path, dt = cb(), paper_circle(), 0.01
 
     def eta_dot(eta, t):
         output, _ = law.compute(Estimate(eta, np.zeros(3)), path.sample(t), dt)
@@ -85,14 +101,14 @@ def test_bb_lyapunov_function_decreases_under_perfect_tracking(path):
     """V_p = 1/2 |e|^2 + k_a/(2 B1) L1^2 + k_a/(2 B2) L2^2 + k_b/(2 B3) L3^2 (paper §3.2, eq. 22):
     along the run its derivative (vehicle moving at V_c, L moving by eq. 7) is
     -sum k_i/B_i (A_i + |e_i|) L_i^2 <= 0, and V_p falls to nothing."""
-    law = BioinspiredBackstepping(K_A, K_B)
+    law = bb()
     gains = np.array([K_A, K_A, K_B])
     values = []
     for t, eta, out in fly_kinematics(law, path, [0.0, 0.0, 0.0], 20.0):
         e, L = out.internals["e_ned"], out.internals["L_kin"]
         e_dot = path.sample(t).eta_dot - body_to_ned(eta[2], out.velocity)
-        V_dot = e @ e_dot + np.sum(gains * L * shunting_rate(L, e, 4.0, 1.0, 1.0))
-        assert V_dot == pytest.approx(-np.sum(gains * (4.0 + np.abs(e)) * L**2), abs=1e-12)
+        V_dot = e @ e_dot + np.sum(gains * L * shunting_rate(L, e, law.A, law.B, law.D))
+        assert V_dot == pytest.approx(-np.sum(gains * (law.A + np.abs(e)) * L**2), abs=1e-12)
         assert V_dot <= 0.0
         values.append(0.5 * e @ e + 0.5 * np.sum(gains * L**2))
     assert values[-1] < 1e-3 * values[0]
@@ -103,7 +119,7 @@ def test_bb_lyapunov_function_decreases_under_perfect_tracking(path):
 def test_bb_speed_at_engage_is_bounded_whatever_the_error(x, y, psi, t):
     for path in (paper_straight(), paper_circle()):
         ref = path.sample(t)
-        out = BioinspiredBackstepping(K_A, K_B).step(Estimate(np.array([x, y, psi]), np.zeros(3)), ref, DT)
+        out = bb().step(Estimate(np.array([x, y, psi]), np.zeros(3)), ref, DT)
         V_r = ref.body_velocity
         bound = math.hypot(V_r[0], V_r[1]) + K_A * (1.0 + 1.0)
         assert abs(out.velocity[0]) <= bound + 1e-12
@@ -114,13 +130,13 @@ def test_bb_speed_at_engage_is_bounded_whatever_the_error(x, y, psi, t):
 def test_bb_speed_stays_bounded_along_a_run_and_cb_grows_with_the_error():
     path = paper_straight()
     bound = 0.4 * math.sqrt(2) + K_A * 2.0
-    law = BioinspiredBackstepping(K_A, K_B)
+    law = bb()
     for _, _, out in fly_kinematics(law, path, [-50.0, 80.0, 2.0], 5.0):
         assert np.all(np.abs(out.velocity[:2]) <= bound)
     first = []
     for scale in (1.0, 10.0, 1000.0):
         eta = np.array([-scale, scale, 0.0])
-        out = ConventionalBackstepping(K_A, K_B).step(Estimate(eta, np.zeros(3)), path.sample(0.0), DT)
+        out = cb().step(Estimate(eta, np.zeros(3)), path.sample(0.0), DT)
         speed = np.hypot(*out.velocity[:2])
         error = np.hypot(*(path.sample(0.0).eta - eta)[:2])
         assert speed >= K_A * error - 0.4 * math.sqrt(2)
@@ -144,8 +160,8 @@ def test_analytic_vc_dot_is_the_time_derivative_of_vc(name, path):
 
 def test_filtered_vc_dot_starts_at_zero_and_follows_the_analytic_one():
     path = paper_circle()
-    analytic = BioinspiredBackstepping(K_A, K_B)
-    filtered = BioinspiredBackstepping(K_A, K_B, vc_dot_source="filtered", vc_dot_time_constant=0.05)
+    analytic = bb()
+    filtered = bb(vc_dot_source="filtered", vc_dot_time_constant=0.05)
     runs = [list(fly_kinematics(law, path, [4.0, 8.0, 0.2], 10.0)) for law in (analytic, filtered)]
     np.testing.assert_array_equal(runs[1][0][2].velocity_dot, 0.0)
     for (_, _, a), (_, _, f) in zip(runs[0][500:], runs[1][500:], strict=True):
@@ -155,7 +171,7 @@ def test_filtered_vc_dot_starts_at_zero_and_follows_the_analytic_one():
 
 def test_heading_error_is_wrapped():
     ref = Reference(np.array([0.0, 0.0, 3.1]), np.zeros(3), np.zeros(3))
-    out = ConventionalBackstepping(K_A, K_B).step(Estimate(np.array([0.0, 0.0, -3.1]), np.zeros(3)), ref, DT)
+    out = cb().step(Estimate(np.array([0.0, 0.0, -3.1]), np.zeros(3)), ref, DT)
     assert out.internals["e_ned"][2] == pytest.approx(6.2 - 2 * math.pi)
     assert out.velocity[2] == pytest.approx(K_B * (6.2 - 2 * math.pi))
 
@@ -221,7 +237,7 @@ def test_non_finite_input_raises_and_leaves_the_state_alone(index, where, bad):
 
 
 def test_inputs_are_not_mutated_and_batch_shape_is_fixed_until_reset():
-    law = BioinspiredBackstepping(K_A, K_B)
+    law = bb()
     est, ref = inputs(3)
     kept = [a.copy() for a in (est.eta, est.nu, ref.eta, ref.eta_dot, ref.eta_ddot)]
     out = law.step(est, ref, DT)
@@ -237,16 +253,15 @@ def test_inputs_are_not_mutated_and_batch_shape_is_fixed_until_reset():
 def test_a_batch_may_share_one_reference():
     est, ref = inputs(5)
     single_ref = paper_circle().sample(0.0)
-    a = BioinspiredBackstepping(K_A, K_B).step(est, ref, DT)
-    b = BioinspiredBackstepping(K_A, K_B).step(est, single_ref, DT)
+    a = bb().step(est, ref, DT)
+    b = bb().step(est, single_ref, DT)
     np.testing.assert_allclose(a.velocity, b.velocity, rtol=1e-15)
 
 
 @pytest.mark.parametrize("kwargs", [{"k_a": 0.0}, {"k_b": -1.0}, {"k_a": math.nan},
                                     {"vc_dot_source": "raw"}, {"vc_dot_time_constant": 0.0}])
 def test_bad_gains_are_rejected(kwargs):
-    args = {"k_a": K_A, "k_b": K_B, **kwargs}
     with pytest.raises(ValueError):
-        ConventionalBackstepping(**args)
+        cb(**kwargs)
     with pytest.raises(ValueError, match="A must be"):
-        BioinspiredBackstepping(K_A, K_B, A=(1.0, 0.0, 1.0))
+        bb(A=(1.0, 0.0, 1.0))

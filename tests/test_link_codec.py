@@ -10,6 +10,8 @@ from hypothesis import given
 from hypothesis import strategies as st
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
+from autopilot.ardusub.modes import ArduSubMode
+from autopilot.ardusub.rc import RC_IGNORE
 from autopilot.estimation.measurements import MeasurementKind
 from autopilot.link import commands, decode, encode
 
@@ -100,7 +102,7 @@ def test_heartbeat_status():
     hb = from_vehicle(mavlink2.MAVLink_heartbeat_message(
         mavlink2.MAV_TYPE_SUBMARINE, mavlink2.MAV_AUTOPILOT_ARDUPILOTMEGA,
         mavlink2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | mavlink2.MAV_MODE_FLAG_SAFETY_ARMED,
-        commands.ArduSubMode.MANUAL, mavlink2.MAV_STATE_ACTIVE, 3))
+        ArduSubMode.MANUAL, mavlink2.MAV_STATE_ACTIVE, 3))
     s = decode.decode_heartbeat(hb)
     assert s is not None and s.armed and s.mode_name == "MANUAL" and s.custom_mode == 19
     assert (s.sysid, s.compid, s.vehicle_type) == (1, 1, mavlink2.MAV_TYPE_SUBMARINE)
@@ -149,11 +151,11 @@ def test_rc_override_channels_on_the_wire():
     assert (m.chan4_raw, m.chan5_raw, m.chan6_raw) == (1600, 1900, 1300)
     ignored = [m.chan1_raw, m.chan2_raw, m.chan3_raw, m.chan7_raw, m.chan8_raw] + \
         [getattr(m, f"chan{i}_raw") for i in range(9, 19)]
-    assert all(v == encode.RC_IGNORE for v in ignored)
+    assert all(v == RC_IGNORE for v in ignored)
     n = encode.rc_override(1, 1, float("inf"), 0.0, 0.0)
     assert n.nonfinite and (n.message.chan4_raw, n.message.chan5_raw, n.message.chan6_raw) == (1500,) * 3
     rel = wire(encode.rc_release(1, 1))
-    assert (rel.chan4_raw, rel.chan5_raw, rel.chan6_raw, rel.chan1_raw) == (0, 0, 0, encode.RC_IGNORE)
+    assert (rel.chan4_raw, rel.chan5_raw, rel.chan6_raw, rel.chan1_raw) == (0, 0, 0, RC_IGNORE)
     with pytest.raises(ValueError):
         encode.rc_release(1, 1, channels=(9,))
 
@@ -163,7 +165,7 @@ def test_passthrough_pwm_layout_and_values():
     e = encode.passthrough_pwm(1, 1, layout, [1500.4, 1899.6, 2500.0, 900.0])
     m = wire(e.message)
     assert (m.chan9_raw, m.chan10_raw, m.chan11_raw, m.chan12_raw) == (1500, 1900, 1900, 1100)
-    assert e.clamped and m.chan1_raw == encode.RC_IGNORE
+    assert e.clamped and m.chan1_raw == RC_IGNORE
     n = encode.passthrough_pwm(1, 1, layout, [1600.0, NAN, 1400.0, 1500.0])
     assert n.nonfinite and [getattr(n.message, f"chan{c}_raw") for c in layout.channels] == [1500] * 4
     with pytest.raises(ValueError):
@@ -182,7 +184,7 @@ def test_command_helpers_on_the_wire():
     arm = wire(commands.arm_disarm(1, 1, True))
     assert arm.command == mavlink2.MAV_CMD_COMPONENT_ARM_DISARM and (arm.param1, arm.param2) == (1, 0)
     assert wire(commands.arm_disarm(1, 1, False, force=True)).param2 == commands.FORCE_ARM_MAGIC
-    mode = wire(commands.set_mode(1, 1, commands.ArduSubMode.ALT_HOLD))
+    mode = wire(commands.set_mode(1, 1, ArduSubMode.ALT_HOLD))
     assert mode.command == mavlink2.MAV_CMD_DO_SET_MODE and (mode.param1, mode.param2) == (1, 2)
     text = wire(commands.statustext("failsafe: no fresh state " * 4, mavlink2.MAV_SEVERITY_CRITICAL))
     assert text.severity == mavlink2.MAV_SEVERITY_CRITICAL and len(text.text) == 50

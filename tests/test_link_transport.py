@@ -9,18 +9,13 @@ import threading
 import time
 
 import pytest
+from conftest import async_wait_until
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
+from autopilot.ardusub.signing import signing_key_from_passphrase, signing_timestamp_now
 from autopilot.config import ConfigError, Section
 from autopilot.link.commands import heartbeat
-from autopilot.link.transport import (
-    EndpointAddress,
-    LinkError,
-    LinkSettings,
-    MavlinkEndpoint,
-    signing_key_from_passphrase,
-    signing_timestamp_now,
-)
+from autopilot.link.transport import EndpointAddress, LinkError, LinkSettings, MavlinkEndpoint
 
 pytestmark = pytest.mark.integration
 
@@ -50,27 +45,6 @@ def attitude(mav: mavlink2.MAVLink, t_ms: int = 1000) -> bytes:
     raw = msg.pack(mav)
     mav.seq = (mav.seq + 1) % 256
     return raw
-
-
-async def wait_for(predicate, timeout: float = 3.0) -> None:
-    """Poll ``predicate`` until true or fail after ``timeout`` s (bounded loop)."""
-    loop = asyncio.get_running_loop()
-    end = loop.time() + timeout
-    while not predicate():
-        if loop.time() > end:
-            raise AssertionError("condition not reached in time")
-        await asyncio.sleep(0.005)
-
-
-@pytest.fixture
-def raw_socket():
-    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    sock.bind(("127.0.0.1", 0))
-    sock.settimeout(2.0)
-    try:
-        yield sock
-    finally:
-        sock.close()
 
 
 def run(coro):
@@ -106,7 +80,7 @@ def test_round_trip_between_udpin_and_udpout():
             assert msg.yaw == pytest.approx(0.3)
             # the service answers the vehicle's address, with its own ids
             assert service.send(heartbeat())
-            await wait_for(lambda: got_vehicle)
+            await async_wait_until(lambda: got_vehicle)
             hb = got_vehicle[0]
             assert hb.get_type() == "HEARTBEAT" and hb.type == mavlink2.MAV_TYPE_ONBOARD_CONTROLLER
             assert (hb.get_srcSystem(), hb.get_srcComponent()) == (255, mavlink2.MAV_COMP_ID_ONBOARD_COMPUTER)
@@ -137,7 +111,7 @@ def test_bad_datagrams_are_counted_and_never_crash(raw_socket):
             raw_socket.sendto(b"\xfd" * 5000, addr)                     # oversized
             raw_socket.sendto(b"", addr)                                # empty
             raw_socket.sendto(attitude(mav), addr)                      # a good one still gets through
-            await wait_for(lambda: ep.counters.datagrams_in >= 8)
+            await async_wait_until(lambda: ep.counters.datagrams_in >= 8)
             c = ep.counters
             assert [m.get_type() for m in received] == ["ATTITUDE"]
             assert c.packets_in == 1
@@ -158,7 +132,7 @@ def test_truncated_datagram_does_not_swallow_the_next(raw_socket):
                 raw = attitude(mav, t_ms=i)
                 raw_socket.sendto(raw[:7], ep.local_address)
                 raw_socket.sendto(attitude(mav, t_ms=1000 + i), ep.local_address)
-            await wait_for(lambda: ep.counters.datagrams_in >= 40)
+            await async_wait_until(lambda: ep.counters.datagrams_in >= 40)
             assert [m.time_boot_ms for m in ep.drain()] == [1000 + i for i in range(20)]
             assert ep.counters.truncated == 20
         finally:
@@ -183,7 +157,7 @@ def test_flood_of_bad_and_wrong_sysid_packets(raw_socket):
                 else:
                     raw_socket.sendto(attitude(good, t_ms=i), ep.local_address)
                 if i % 100 == 99:  # let the loop read a batch, so the kernel buffer never overflows
-                    await wait_for(lambda i=i: ep.counters.datagrams_in >= i + 1, timeout=5.0)
+                    await async_wait_until(lambda i=i: ep.counters.datagrams_in >= i + 1, timeout=5.0)
             c = ep.counters
             assert c.datagrams_in == n
             assert c.wrong_sysid == n // 3
@@ -211,7 +185,7 @@ def test_signing_accepts_signed_and_refuses_unsigned(raw_socket):
             replay = attitude(signed, 4)
             raw_socket.sendto(replay, ep.local_address)
             raw_socket.sendto(replay, ep.local_address)  # same timestamp again: a replay
-            await wait_for(lambda: ep.counters.datagrams_in >= 5)
+            await async_wait_until(lambda: ep.counters.datagrams_in >= 5)
             got = ep.drain()
             assert [m.time_boot_ms for m in got] == [3, 4]
             assert all(m.get_signed() for m in got)
@@ -222,7 +196,7 @@ def test_signing_accepts_signed_and_refuses_unsigned(raw_socket):
             wrong_key.signing.timestamp = signed.signing.timestamp + 10**9
             raw_socket.sendto(attitude(wrong_key, 5), ep.local_address)
             raw_socket.sendto(attitude(signed, 6), ep.local_address)
-            await wait_for(lambda: ep.counters.datagrams_in >= 7)
+            await async_wait_until(lambda: ep.counters.datagrams_in >= 7)
             assert [m.time_boot_ms for m in ep.drain()] == [6]
             # what we send is signed and verifiable with the key
             assert ep.send(heartbeat())
@@ -245,7 +219,7 @@ def test_signing_allows_named_unsigned_types(raw_socket):
         try:
             raw_socket.sendto(heartbeat().pack(mav), ep.local_address)
             raw_socket.sendto(attitude(mav), ep.local_address)
-            await wait_for(lambda: ep.counters.datagrams_in >= 2)
+            await async_wait_until(lambda: ep.counters.datagrams_in >= 2)
             assert [m.get_type() for m in ep.drain()] == ["HEARTBEAT"]
             assert ep.counters.unsigned == 1
         finally:
@@ -262,7 +236,7 @@ def test_callback_exception_is_counted_not_raised(raw_socket):
         try:
             raw_socket.sendto(attitude(vehicle_packer()), ep.local_address)
             raw_socket.sendto(attitude(vehicle_packer()), ep.local_address)
-            await wait_for(lambda: ep.counters.datagrams_in >= 2)
+            await async_wait_until(lambda: ep.counters.datagrams_in >= 2)
             assert ep.counters.callback_errors == 2 and ep.counters.packets_in == 2
         finally:
             ep.close()

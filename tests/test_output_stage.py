@@ -15,6 +15,7 @@ import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from autopilot.allocation import AllocationConfig, Allocator, MixerInputs, load_allocator
+from autopilot.ardusub.rc import RC_IGNORE
 from autopilot.core.output import (
     ManualControlOutput,
     PassthroughOutput,
@@ -24,7 +25,6 @@ from autopilot.core.output import (
 )
 
 NEUTRAL_MANUAL = (0, 0, 500, 0)
-RC_IGNORE = 65535
 # Wrenches the BlueROV2 can produce without saturating (N, N, N m; body FRD).
 WITHIN_LIMITS = [(20.0, 0.0, 0.0), (0.0, -15.0, 0.0), (0.0, 0.0, 3.0), (25.0, 10.0, -2.0),
                  (-12.0, 8.0, 1.5), (5.0, 5.0, 0.5)]
@@ -148,11 +148,16 @@ def test_sticks_are_inputs_divided_by_the_pilot_gain(allocator: Allocator) -> No
     full = ManualControlOutput(allocator, 1, pilot_gain=1.0).setpoint(result)
     half = ManualControlOutput(allocator, 1, pilot_gain=0.5).setpoint(result)
     assert not full.scaled and not half.scaled
-    np.testing.assert_allclose(np.array(half.values), 2.0 * np.array(full.values), atol=1e-12)
+    # the values are what is sent: whole thousandths of full stick
+    np.testing.assert_allclose(np.array(half.values), 2.0 * np.array(full.values), atol=1e-3)
     m_full, m_half = roundtrip(full.message), roundtrip(half.message)
-    for f in ("x", "y", "r"):
+    for f, v in zip(("x", "y", "r"), half.values, strict=True):
         assert abs(getattr(m_half, f) - 2 * getattr(m_full, f)) <= 1
-    np.testing.assert_allclose(half.achieved_tau, full.achieved_tau, atol=1e-9)
+        assert getattr(m_half, f) == round(v * 1000)
+    # the achieved wrench is ArduSub's mix of those integers: the same wrench to within one
+    # stick count of either message, and close to the allocation's
+    np.testing.assert_allclose(half.achieved_tau, full.achieved_tau, atol=0.3)
+    np.testing.assert_allclose(half.achieved_tau, result.wrench, atol=0.3)
 
 
 def test_sticks_past_full_scale_keep_the_wrench_direction(allocator: Allocator) -> None:
@@ -166,7 +171,8 @@ def test_sticks_past_full_scale_keep_the_wrench_direction(allocator: Allocator) 
     assert sp.scaled
     sticks = np.array(sp.values)
     assert np.max(np.abs(sticks)) == pytest.approx(1.0)
-    np.testing.assert_allclose(sticks, unscaled / np.max(np.abs(unscaled)), atol=1e-12)
+    # one factor for all three, to the message's resolution (1/1000 of full stick)
+    np.testing.assert_allclose(sticks, unscaled / np.max(np.abs(unscaled)), atol=5e-4 + 1e-12)
     msg = roundtrip(sp.message)
     assert max(abs(msg.x), abs(msg.y), abs(msg.r)) == 1000
     # direction of the produced wrench = direction of the demanded one (within rounding)

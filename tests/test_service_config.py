@@ -11,9 +11,9 @@ from typing import Any
 
 import pytest
 
+from autopilot.ardusub.modes import ArduSubMode
+from autopilot.config import ConfigError, config_file
 from autopilot.service import cli as service_cli
-from autopilot.config import ConfigError, config_dir
-from autopilot.link.commands import ArduSubMode
 from autopilot.service.config import load_service_config
 
 KEY_HEX = "c3" * 32
@@ -23,7 +23,7 @@ KEY_HEX = "c3" * 32
 def service_yaml(tmp_path: Path) -> Path:
     """A copy of the bundled service.yaml, so errors must name this file."""
     path = tmp_path / "my-service.yaml"
-    shutil.copy(config_dir() / "service.yaml", path)
+    shutil.copy(config_file("service.yaml"), path)
     return path
 
 

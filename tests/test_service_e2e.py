@@ -24,8 +24,6 @@ import math
 import queue
 import random
 import re
-import select
-import signal
 import socket
 import subprocess
 import sys
@@ -36,6 +34,16 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import (
+    ROOT,
+    Processes,
+    connect_subscriber,
+    free_tcp_port,
+    free_udp_port,
+    receive_datagrams,
+    udp_socket,
+    wait_until,
+)
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from autopilot.telemetry.schema import EventSample, StateSample, StatusSample
@@ -44,7 +52,6 @@ from sim.sitl.truth import load_truth
 
 pytestmark = [pytest.mark.integration, pytest.mark.slow]
 
-ROOT = Path(__file__).resolve().parent.parent
 PREFIX = "uuv/bluerov2"
 LOOP_RATE_HZ = 100.0          # config/service.yaml control.rate
 STATE_TIMEOUT_S = 0.5         # config/service.yaml safety.state_timeout (the watchdog time)
@@ -57,85 +64,6 @@ KEY_HEX = "5a" * 32
 
 # ---------------------------------------------------------------------------------------- helpers
 
-def free_port(kind: int = socket.SOCK_DGRAM) -> int:
-    with socket.socket(socket.AF_INET, kind) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
-class Process:
-    """A child process with stdout/stderr in files; ``stop()`` = SIGTERM, then SIGKILL."""
-
-    def __init__(self, name: str, tmp: Path, args: list[str]) -> None:
-        self.name = name
-        self.out_path = tmp / f"{name}-{time.monotonic_ns()}.out"
-        self.err_path = self.out_path.with_suffix(".err")
-        self._out = self.out_path.open("w")
-        self._err = self.err_path.open("w")
-        self.proc = subprocess.Popen([sys.executable, "-m", "autopilot", *args], cwd=ROOT,
-                                     stdout=self._out, stderr=self._err, text=True)
-
-    @property
-    def pid(self) -> int:
-        return self.proc.pid
-
-    def text(self, which: str = "err") -> str:
-        (self._err if which == "err" else self._out).flush()
-        return (self.err_path if which == "err" else self.out_path).read_text()
-
-    def wait_for(self, pattern: str, timeout: float, which: str = "err") -> re.Match[str]:
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            m = re.search(pattern, self.text(which))
-            if m:
-                return m
-            if self.proc.poll() is not None:
-                break
-            time.sleep(0.05)
-        raise AssertionError(f"{self.name}: no {pattern!r} within {timeout} s; "
-                             f"exit {self.proc.poll()}; stderr tail:\n{self.text()[-2000:]}")
-
-    def stop(self, timeout: float = 8.0) -> int | None:
-        """SIGTERM, wait, then SIGKILL; returns the exit code of the SIGTERM (None if killed)."""
-        code = None
-        if self.proc.poll() is None:
-            self.proc.send_signal(signal.SIGTERM)
-            try:
-                code = self.proc.wait(timeout)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait(5)
-        else:
-            code = self.proc.returncode
-        self._out.close()
-        self._err.close()
-        return code
-
-    def kill(self) -> None:
-        if self.proc.poll() is None:
-            self.proc.kill()
-            self.proc.wait(5)
-
-
-def start_sitl(tmp: Path, *args: str, port: int = 0) -> tuple[Process, int]:
-    p = Process("sitl", tmp, ["sim", "--listen", f"127.0.0.1:{port}", "-v", *args])
-    try:
-        m = p.wait_for(r"listening on udp 127\.0\.0\.1:(\d+)", 30.0, which="out")
-    except BaseException:
-        p.stop()
-        raise
-    return p, int(m.group(1))
-
-
-def start_service(tmp: Path, vehicle_port: int | None, zenoh_port: int | None, record: Path,
-                  duration: float, *extra: str) -> Process:
-    """``run`` talking first to the vehicle's port (udpout), or as given in ``extra`` (``--listen``)."""
-    link = ["--vehicle-address", f"127.0.0.1:{vehicle_port}"] if vehicle_port else []
-    args = ["run", *link, "--record", str(record), "--duration", str(duration), *extra]
-    args += ["--zenoh-listen", f"tcp/127.0.0.1:{zenoh_port}"] if zenoh_port else ["--no-telemetry"]
-    return Process("service", tmp, args)
-
-
 @dataclass
 class Collector:
     """The test's Zenoh client (TelemetrySubscriber) plus a thread stamping each record's arrival
@@ -147,15 +75,8 @@ class Collector:
 
     @staticmethod
     def connect(zenoh_port: int, timeout: float = 20.0) -> Collector:
-        deadline = time.monotonic() + timeout
-        while True:
-            try:
-                sub = TelemetrySubscriber(f"tcp/127.0.0.1:{zenoh_port}", PREFIX, maxsize=100_000)
-                break
-            except Exception:  # zenoh.ZError while the service is not listening yet
-                if time.monotonic() > deadline:
-                    raise
-                time.sleep(0.2)
+        # retried: zenoh.ZError while the service is not listening yet
+        sub = connect_subscriber(f"tcp/127.0.0.1:{zenoh_port}", PREFIX, timeout, maxsize=100_000)
         c = Collector(sub)
         threading.Thread(target=c._run, daemon=True).start()
         return c
@@ -180,12 +101,7 @@ class Collector:
 
     def wait(self, predicate, timeout: float, what: str) -> float:
         """Poll ``predicate()`` until true; returns the local time it became true."""
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            if predicate():
-                return time.monotonic()
-            time.sleep(0.05)
-        raise AssertionError(f"timed out ({timeout} s) waiting for {what}")
+        return wait_until(predicate, timeout, what)
 
     def engaged_since(self, since: float) -> bool:
         return any(s.mode == "engaged" and not s.failsafe for s in self.statuses(since))
@@ -253,27 +169,25 @@ class CircleRun:
 def fly_circle(tmp: Path, speed: float, mission_s: float, with_zenoh: bool) -> CircleRun:
     """SITL at ``speed`` + service until ``mission_s`` s of mission time have been flown."""
     truth, record = tmp / "truth.csv", tmp / "rec"
-    sitl, port = start_sitl(tmp, "--truth", str(truth), "--speed", str(speed))
-    service = None
     collector = None
-    try:
-        zport = free_port(socket.SOCK_STREAM) if with_zenoh else None
-        service = start_service(tmp, port, zport, record, 10.0 + mission_s / speed)
-        if zport:
-            collector = Collector.connect(zport)
-        service.wait_for(r"engaged \S+ on paper_circle", 30.0)
-        time.sleep(mission_s / speed + 0.5)
-        assert service.proc.poll() is None, f"service exited early:\n{service.text()[-2000:]}"
-        code = service.stop()
-        assert code == 0, f"service did not exit 0 on SIGTERM (exit {code}):\n{service.text()[-1500:]}"
-        states = collector.states() if collector else []
-        statuses = collector.statuses() if collector else []
-    finally:
-        if collector is not None:
-            collector.close()
-        if service is not None:
-            service.stop()
-        sitl.stop()
+    with Processes(tmp) as procs:  # on exit: the service, then the SITL, stopped and reaped
+        sitl = procs.sitl("-v", "--truth", str(truth), "--speed", str(speed))
+        try:
+            zport = free_tcp_port() if with_zenoh else None
+            service = procs.service(vehicle_port=sitl.port, zenoh_port=zport, record=record,
+                                    duration=10.0 + mission_s / speed)
+            if zport:
+                collector = Collector.connect(zport)
+            service.wait_for(r"engaged \S+ on paper_circle", 30.0)
+            time.sleep(mission_s / speed + 0.5)
+            assert service.proc.poll() is None, f"service exited early:\n{service.text()[-2000:]}"
+            code = service.stop()
+            assert code == 0, f"service did not exit 0 on SIGTERM (exit {code}):\n{service.text()[-1500:]}"
+            states = collector.states() if collector else []
+            statuses = collector.statuses() if collector else []
+        finally:
+            if collector is not None:
+                collector.close()
     tm, err = circle_error(truth, engage_time(record))
     return CircleRun(tm, err, states, statuses)
 
@@ -316,13 +230,13 @@ def test_speed_5_tracks_like_real_time(realtime_run: CircleRun, tmp_path: Path) 
 
 # --------------------------------------------------------------------- vehicle lost, then back
 
-def test_vehicle_killed_neutral_within_watchdog_then_recovers(tmp_path: Path) -> None:
-    sitl, port = start_sitl(tmp_path)
-    zport = free_port(socket.SOCK_STREAM)
-    service = start_service(tmp_path, port, zport, tmp_path / "rec", 60.0)
+def test_vehicle_killed_neutral_within_watchdog_then_recovers(tmp_path: Path, sitl_process,
+                                                             service_process) -> None:
+    sitl = sitl_process("-v")
+    port = sitl.port
+    zport = free_tcp_port()
+    service = service_process(vehicle_port=port, zenoh_port=zport, record=tmp_path / "rec", duration=60.0)
     collector = None
-    second = None
-    listener = None
     try:
         collector = Collector.connect(zport)
         service.wait_for(r"engaged \S+ on paper_circle", 30.0)
@@ -330,15 +244,9 @@ def test_vehicle_killed_neutral_within_watchdog_then_recovers(tmp_path: Path) ->
         sitl.kill()
         t_kill = time.monotonic()
         # Stand in for the vehicle on its port: read what the service keeps sending.
-        listener = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        listener.bind(("127.0.0.1", port))
-        datagrams: list[tuple[float, bytes]] = []
-        while time.monotonic() < t_kill + 2.5:
-            ready, _, _ = select.select([listener], [], [], 0.1)
-            if ready:
-                datagrams.append((time.monotonic() - t_kill, listener.recv(65535)))
-        listener.close()
-        listener = None
+        with udp_socket(port) as listener:
+            datagrams = [(t - t_kill, data)
+                         for t, data in receive_datagrams(listener, t_kill + 2.5 - time.monotonic())]
         msgs = parse_datagrams(datagrams)
         manual = [(t, m) for t, m in msgs if m.get_type() == "MANUAL_CONTROL"]
         # The watchdog time plus scheduling slack (a loaded 2-core machine): 0.3 s.
@@ -356,7 +264,7 @@ def test_vehicle_killed_neutral_within_watchdog_then_recovers(tmp_path: Path) ->
 
         # A new vehicle on the same port: the service re-engages and the failsafe clears.
         t_restart = time.monotonic()
-        second, _ = start_sitl(tmp_path, port=port)
+        sitl_process("-v", port=port)
         t_ok = collector.wait(lambda: collector.engaged_since(t_restart), 30.0,
                               "status engaged with no failsafe after the restart")
         print(f"recovered {t_ok - t_restart:.1f} s after the restart")
@@ -372,14 +280,8 @@ def test_vehicle_killed_neutral_within_watchdog_then_recovers(tmp_path: Path) ->
                 f"service log tail:\n{service.text()[-1500:]}") from None
         assert service.stop() == 0
     finally:
-        if listener is not None:
-            listener.close()
         if collector is not None:
             collector.close()
-        service.stop()
-        sitl.stop()
-        if second is not None:
-            second.stop()
 
 
 # ------------------------------------------------------------------------ garbage and flooding
@@ -412,14 +314,16 @@ def _flood_datagrams(n: int, seed: int = 6) -> list[bytes]:
     return out
 
 
-def test_garbage_flood_keeps_loop_rate_and_valid_outputs(tmp_path: Path) -> None:
+def test_garbage_flood_keeps_loop_rate_and_valid_outputs(tmp_path: Path, sitl_process,
+                                                         service_process) -> None:
     # udpin: the service binds a port that anyone can reach (in udpout mode its socket is
     # connected to the vehicle's address and the kernel drops datagrams from anywhere else).
     truth, record = tmp_path / "truth.csv", tmp_path / "rec"
-    service_port = free_port()
-    zport = free_port(socket.SOCK_STREAM)
-    service = start_service(tmp_path, None, zport, record, 60.0, "--listen", f"127.0.0.1:{service_port}")
-    sitl, _ = start_sitl(tmp_path, "--truth", str(truth), "--out", f"127.0.0.1:{service_port}")
+    service_port = free_udp_port()
+    zport = free_tcp_port()
+    service = service_process("--listen", f"127.0.0.1:{service_port}", zenoh_port=zport, record=record,
+                              duration=60.0)
+    sitl = sitl_process("-v", "--truth", str(truth), "--out", f"127.0.0.1:{service_port}")
     collector = None
     try:
         collector = Collector.connect(zport)
@@ -462,8 +366,7 @@ def test_garbage_flood_keeps_loop_rate_and_valid_outputs(tmp_path: Path) -> None
     finally:
         if collector is not None:
             collector.close()
-        service.stop()
-        sitl.stop()
+    sitl.stop()  # it writes the truth log on exit
     tm, err = circle_error(truth, engage_time(record))
     after = settled(tm, err)
     print(f"after the flood: max error {after.max():.3f} m")
@@ -478,29 +381,27 @@ def _sitl_counter(text: str, name: str) -> int:
     return int(found[-1])
 
 
-def test_signed_link_unsigned_injector_cannot_move_vehicle(tmp_path: Path) -> None:
+def test_signed_link_unsigned_injector_cannot_move_vehicle(tmp_path: Path, sitl_process,
+                                                           service_process) -> None:
     truth, record = tmp_path / "truth.csv", tmp_path / "rec"
-    sitl, port = start_sitl(tmp_path, "--truth", str(truth), "--signing-key", KEY_HEX)
-    service = start_service(tmp_path, port, None, record, 60.0, "--signing-key", KEY_HEX)
+    sitl = sitl_process("-v", "--truth", str(truth), "--signing-key", KEY_HEX)
+    port = sitl.port
+    service = service_process("--signing-key", KEY_HEX, vehicle_port=port, record=record, duration=60.0)
     injected = 0
-    try:
-        service.wait_for(r"engaged \S+ on paper_circle", 30.0)
-        t_end = time.monotonic() + SETTLE_S + 4.0
-        injector = mavlink2.MAVLink(None, srcSystem=255, srcComponent=190)  # the GCS id, unsigned
-        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-            s.bind(("127.0.0.1", 0))
-            while time.monotonic() < t_end:
-                # Full stick forward, starboard and yaw right, at ~200 Hz (twice the service's rate).
-                s.sendto(injector.manual_control_encode(1, 1000, 1000, 500, 1000, 0).pack(injector),
-                         ("127.0.0.1", port))
-                injected += 1
-                time.sleep(0.005)
-        time.sleep(1.2)  # one more SITL status line
-        assert service.stop() == 0
-    finally:
-        service.stop()
-        sitl_text = sitl.text()
-        sitl.stop()
+    service.wait_for(r"engaged \S+ on paper_circle", 30.0)
+    t_end = time.monotonic() + SETTLE_S + 4.0
+    injector = mavlink2.MAVLink(None, srcSystem=255, srcComponent=190)  # the GCS id, unsigned
+    with udp_socket() as s:
+        while time.monotonic() < t_end:
+            # Full stick forward, starboard and yaw right, at ~200 Hz (twice the service's rate).
+            s.sendto(injector.manual_control_encode(1, 1000, 1000, 500, 1000, 0).pack(injector),
+                     ("127.0.0.1", port))
+            injected += 1
+            time.sleep(0.005)
+    time.sleep(1.2)  # one more SITL status line
+    assert service.stop() == 0
+    sitl_text = sitl.text()
+    sitl.stop()  # it writes the truth log on exit
     refused = _sitl_counter(sitl_text, "sig")
     print(f"injected {injected} unsigned MANUAL_CONTROL; SITL refused {refused} on the signature")
     assert refused >= 0.9 * injected, "the injector's packets did not reach the vehicle"
@@ -540,7 +441,7 @@ def test_overrunning_loop_still_serves_the_event_loop(tmp_path: Path) -> None:
     ``--duration``, SIGTERM, inbound datagrams and the supervisor all run on the same event loop.
     (Seen at ``--speed 5`` on a loaded machine: the service never stopped and took no more state.)"""
     script = tmp_path / "slow_cycle.py"
-    script.write_text(SLOW_CYCLE_SCRIPT % free_port())
+    script.write_text(SLOW_CYCLE_SCRIPT % free_udp_port())
     proc = subprocess.Popen([sys.executable, str(script)], cwd=ROOT, stdout=subprocess.PIPE,
                             stderr=subprocess.STDOUT, text=True)
     try:

@@ -1,4 +1,4 @@
-"""The shunting model's exact step (paper eq. 6-7, CONTROL.md): bounded, convergent, exact."""
+"""The shunting model's exact step (paper eq. 6-7, docs/control-law.md): bounded, convergent, exact."""
 
 from __future__ import annotations
 

@@ -15,7 +15,6 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from pymavlink.dialects.v20 import ardupilotmega as m
 from test_sitl_protocol import Client, arm, make_vehicle, of_type
-from test_sitl_udp import SitlProcess, UdpClient
 
 VALID_BUILDERS = (
     lambda mav: mav.command_long_send(1, 1, m.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0),
@@ -115,42 +114,35 @@ def test_thousands_of_mutated_packets_are_counted_and_the_vehicle_still_answers(
 
 
 @pytest.mark.integration
-def test_udp_fuzzing_leaves_the_process_running_and_answering(tmp_path) -> None:
+def test_udp_fuzzing_leaves_the_process_running_and_answering(sitl_process, udp_clients) -> None:
     rng = random.Random(11)
-    proc = SitlProcess(tmp_path, "-v")
-    gcs = fuzzer = None
-    try:
-        gcs = UdpClient(proc.port)
-        fuzzer = UdpClient(proc.port, sysid=255)
-        packets = valid_packets()
-        datagrams: list[bytes] = []
-        for i in range(2000):
-            n = rng.randrange(0, 300)
-            head = bytes([rng.choice((0xFD, 0xFE, rng.randrange(256)))]) if i % 2 else b""
-            datagrams.append(head + rng.randbytes(n))
-        datagrams += [mutate(rng.choice(packets), rng) for _ in range(2000)]
-        datagrams += nan_packets() * 20
-        datagrams += [b"", b"\xfd" * 65000, struct.pack("<BBBBBBBHB", 0xFD, 255, 0, 0, 0, 255, 0, 0, 0)]
-        rng.shuffle(datagrams)
-        for start in range(0, len(datagrams), 50):       # paced so the socket buffer keeps up
-            for d in datagrams[start:start + 50]:
-                fuzzer.sock.sendto(d, fuzzer.addr)
-            time.sleep(0.01)
-        assert proc.proc.poll() is None, proc.stderr_text()
-        ack = gcs.command(m.MAV_CMD_REQUEST_MESSAGE, m.MAVLINK_MSG_ID_AUTOPILOT_VERSION)
-        assert ack.result == m.MAV_RESULT_ACCEPTED
-        gcs.interval(m.MAVLINK_MSG_ID_SYS_STATUS, 10)
-        status = gcs.latest("SYS_STATUS", 0.5)
-        assert status.errors_count1 > 1000         # malformed: prefix, CRC, length, truncated
-        assert status.errors_count3 > 100          # unknown message ids
-        assert status.errors_count4 >= 50          # NaN / inf / out-of-range fields
-        assert gcs.command(m.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == m.MAV_RESULT_ACCEPTED
-        gcs.wait_for(lambda x: x.get_type() == "STATUSTEXT" and x.text.startswith("SITL rx bad"), 6.0)
-        assert proc.stop() == 0
-        lines = [ln for ln in proc.stderr_text().splitlines() if " bad=" in ln]
-        assert lines and int(lines[-1].split(" bad=")[1].split()[0]) > 1000
-    finally:
-        for c in (gcs, fuzzer):
-            if c is not None:
-                c.close()
-        proc.kill()
+    proc = sitl_process("-v")
+    gcs = udp_clients(proc.port)
+    fuzzer = udp_clients(proc.port, sysid=255)
+    packets = valid_packets()
+    datagrams: list[bytes] = []
+    for i in range(2000):
+        n = rng.randrange(0, 300)
+        head = bytes([rng.choice((0xFD, 0xFE, rng.randrange(256)))]) if i % 2 else b""
+        datagrams.append(head + rng.randbytes(n))
+    datagrams += [mutate(rng.choice(packets), rng) for _ in range(2000)]
+    datagrams += nan_packets() * 20
+    datagrams += [b"", b"\xfd" * 65000, struct.pack("<BBBBBBBHB", 0xFD, 255, 0, 0, 0, 255, 0, 0, 0)]
+    rng.shuffle(datagrams)
+    for start in range(0, len(datagrams), 50):       # paced so the socket buffer keeps up
+        for d in datagrams[start:start + 50]:
+            fuzzer.sock.sendto(d, fuzzer.addr)
+        time.sleep(0.01)
+    assert proc.proc.poll() is None, proc.stderr_text()
+    ack = gcs.command(m.MAV_CMD_REQUEST_MESSAGE, m.MAVLINK_MSG_ID_AUTOPILOT_VERSION)
+    assert ack.result == m.MAV_RESULT_ACCEPTED
+    gcs.interval(m.MAVLINK_MSG_ID_SYS_STATUS, 10)
+    status = gcs.latest("SYS_STATUS", 0.5)
+    assert status.errors_count1 > 1000         # malformed: prefix, CRC, length, truncated
+    assert status.errors_count3 > 100          # unknown message ids
+    assert status.errors_count4 >= 50          # NaN / inf / out-of-range fields
+    assert gcs.command(m.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == m.MAV_RESULT_ACCEPTED
+    gcs.wait_for(lambda x: x.get_type() == "STATUSTEXT" and x.text.startswith("SITL rx bad"), 6.0)
+    assert proc.stop() == 0
+    lines = [ln for ln in proc.stderr_text().splitlines() if " bad=" in ln]
+    assert lines and int(lines[-1].split(" bad=")[1].split()[0]) > 1000

@@ -1,13 +1,12 @@
 """Integration: the SITL vehicle as a separate process (``python -m autopilot sim``) and a plain
-pymavlink client over real UDP on loopback. Every process is killed in a ``finally``."""
+pymavlink client over real UDP on loopback. Every process is stopped and reaped by the
+``sitl_process`` fixture (conftest.py), whatever the test's outcome."""
 
 from __future__ import annotations
 
 import json
 import re
-import select
 import signal
-import socket
 import subprocess
 import sys
 import time
@@ -16,6 +15,15 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import (
+    ROOT,
+    UdpClient,
+    free_tcp_port,
+    udp_socket,
+    wait_for_datagram,
+    wait_until,
+    zenoh_session,
+)
 from pymavlink.dialects.v20 import ardupilotmega as m
 
 from autopilot.allocation import t200_curve
@@ -26,151 +34,12 @@ from sim.sitl.truth import load_truth
 from sim.sitl.vehicle import SitlConfig, SitlVehicle
 
 pytestmark = pytest.mark.integration
-ROOT = Path(__file__).resolve().parent.parent
 KEY_HEX = "a5" * 32
 
 
-class SitlProcess:
-    """``python -m autopilot sim --listen 127.0.0.1:0 ...``; reads the bound port from stdout."""
-
-    def __init__(self, tmp_path: Path, *args: str) -> None:
-        self.stderr_path = tmp_path / f"sim-{time.monotonic_ns()}.err"
-        self._stderr = self.stderr_path.open("w")
-        self.proc = subprocess.Popen(
-            [sys.executable, "-m", "autopilot", "sim", "--listen", "127.0.0.1:0", *args],
-            stdout=subprocess.PIPE, stderr=self._stderr, text=True, cwd=ROOT)
-        self.port = 0
-        try:
-            ready, _, _ = select.select([self.proc.stdout], [], [], 30.0)
-            line = self.proc.stdout.readline() if ready else ""
-            match = re.search(r"listening on udp 127\.0\.0\.1:(\d+)", line)
-            if not match:
-                raise RuntimeError(f"sim did not start: {line!r} {self.stderr_text()}")
-            self.port = int(match.group(1))
-        except BaseException:
-            self.kill()
-            raise
-
-    def stderr_text(self) -> str:
-        if not self._stderr.closed:
-            self._stderr.flush()
-        return self.stderr_path.read_text()
-
-    def stop(self, sig: int = signal.SIGTERM, timeout: float = 10.0) -> int:
-        if self.proc.poll() is None:
-            self.proc.send_signal(sig)
-        try:
-            return self.proc.wait(timeout)
-        finally:
-            self.kill()
-
-    def kill(self) -> None:
-        if self.proc.poll() is None:
-            self.proc.kill()
-            self.proc.wait(5)
-        if self.proc.stdout:
-            self.proc.stdout.close()
-        self._stderr.close()
-
-
-class UdpClient:
-    """A GCS on its own UDP socket with its own MAVLink objects (no mavutil globals)."""
-
-    def __init__(self, port: int, sysid: int = 255, key: bytes | None = None) -> None:
-        self.addr = ("127.0.0.1", port)
-        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.sock.bind(("127.0.0.1", 0))
-        self.mav = m.MAVLink(self, sysid, 190)
-        self.rx = m.MAVLink(None, sysid, 190)
-        self.rx.robust_parsing = True
-        if key is not None:
-            for mav in (self.mav, self.rx):
-                mav.signing.secret_key = key
-            self.mav.signing.sign_outgoing = True
-            self.mav.signing.link_id = 3
-            self.mav.signing.timestamp = int((time.time() - 1420070400) * 1e5)
-
-    def write(self, data: bytes) -> None:
-        self.sock.sendto(data, self.addr)
-
-    def close(self) -> None:
-        self.sock.close()
-
-    def receive(self, seconds: float) -> list[m.MAVLink_message]:
-        out: list[m.MAVLink_message] = []
-        end = time.monotonic() + seconds
-        while (left := end - time.monotonic()) > 0:
-            ready, _, _ = select.select([self.sock], [], [], left)
-            if ready:
-                data = self.sock.recv(65535)
-                out.extend(x for x in (self.rx.parse_buffer(data) or []) if x.get_type() != "BAD_DATA")
-        return out
-
-    def wait_for(self, pred: Callable[[m.MAVLink_message], bool], timeout: float = 5.0,
-                 every: Callable[[], None] | None = None) -> m.MAVLink_message:
-        end = time.monotonic() + timeout
-        while time.monotonic() < end:
-            if every is not None:
-                every()
-            for msg in self.receive(0.05):
-                if pred(msg):
-                    return msg
-        raise AssertionError("timed out waiting for a message")
-
-    def command(self, command: int, *params: float) -> m.MAVLink_message:
-        p = (list(params) + [0.0] * 7)[:7]
-        self.mav.command_long_send(1, 1, command, 0, *p)
-        return self.wait_for(lambda x: x.get_type() == "COMMAND_ACK" and x.command == command)
-
-    def interval(self, msg_id: int, hz: float) -> None:
-        ack = self.command(m.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, 1e6 / hz)
-        assert ack.result == m.MAV_RESULT_ACCEPTED
-
-    def latest(self, name: str, seconds: float, every: Callable[[], None] | None = None):
-        end, last = time.monotonic() + seconds, None
-        while time.monotonic() < end:
-            if every is not None:
-                every()
-            for x in self.receive(0.05):
-                if x.get_type() == name:
-                    last = x
-        assert last is not None, f"no {name} in {seconds} s"
-        return last
-
-
-@pytest.fixture()
-def sim(tmp_path):
-    procs: list[SitlProcess] = []
-
-    def start(*args: str) -> SitlProcess:
-        procs.append(SitlProcess(tmp_path, *args))
-        return procs[-1]
-
-    try:
-        yield start
-    finally:
-        for p in procs:
-            p.kill()
-
-
-@pytest.fixture()
-def clients():
-    made: list[UdpClient] = []
-
-    def make(port: int, **kw) -> UdpClient:
-        made.append(UdpClient(port, **kw))
-        return made[-1]
-
-    try:
-        yield make
-    finally:
-        for c in made:
-            c.close()
-
-
-def test_heartbeat_rates_arming_and_params(sim, clients) -> None:
-    proc = sim()
-    gcs = clients(proc.port)
+def test_heartbeat_rates_arming_and_params(sitl_process, udp_clients) -> None:
+    proc = sitl_process()
+    gcs = udp_clients(proc.port)
     gcs.mav.heartbeat_send(m.MAV_TYPE_GCS, m.MAV_AUTOPILOT_INVALID, 0, 0, 0)
     hb = gcs.wait_for(lambda x: x.get_type() == "HEARTBEAT", 5.0)
     assert (hb.type, hb.autopilot) == (m.MAV_TYPE_SUBMARINE, m.MAV_AUTOPILOT_ARDUPILOTMEGA)
@@ -214,10 +83,10 @@ def test_heartbeat_rates_arming_and_params(sim, clients) -> None:
     assert proc.stop() == 0
 
 
-def test_sticks_drive_turn_and_stop_it_and_the_guards_hold(sim, clients) -> None:
-    proc = sim("--speed", "5")
-    gcs = clients(proc.port)
-    intruder = clients(proc.port, sysid=77)
+def test_sticks_drive_turn_and_stop_it_and_the_guards_hold(sitl_process, udp_clients) -> None:
+    proc = sitl_process("--speed", "5")
+    gcs = udp_clients(proc.port)
+    intruder = udp_clients(proc.port, sysid=77)
     gcs.interval(m.MAVLINK_MSG_ID_LOCAL_POSITION_NED, 20)
     gcs.interval(m.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW, 20)
     gcs.interval(m.MAVLINK_MSG_ID_ATTITUDE, 20)
@@ -255,10 +124,11 @@ def test_sticks_drive_turn_and_stop_it_and_the_guards_hold(sim, clients) -> None
     assert proc.stop(signal.SIGINT) == 0
 
 
-def test_passthrough_pwm_gives_the_predicted_force_and_moment(sim, clients, tmp_path) -> None:
+def test_passthrough_pwm_gives_the_predicted_force_and_moment(sitl_process, udp_clients,
+                                                              tmp_path) -> None:
     truth = tmp_path / "truth.npz"
-    proc = sim("--speed", "2", "--truth", str(truth))
-    gcs = clients(proc.port)
+    proc = sitl_process("--speed", "2", "--truth", str(truth))
+    gcs = udp_clients(proc.port)
     gcs.mav.param_set_send(1, 1, b"SERVO1_FUNCTION", 51, m.MAV_PARAM_TYPE_INT16)  # RCIN1 passthrough
     assert gcs.wait_for(lambda x: x.get_type() == "PARAM_VALUE" and x.param_id == "SERVO1_FUNCTION"
                         ).param_value == 51
@@ -300,12 +170,13 @@ def _script(path: Path) -> Path:
     return path
 
 
-def test_speed_ten_gives_the_same_trajectory_as_real_time(sim, tmp_path) -> None:
+def test_speed_ten_gives_the_same_trajectory_as_real_time(sitl_process, tmp_path) -> None:
     script = _script(tmp_path / "script.json")
     runs = {}
     for speed in ("1", "10"):
         truth = tmp_path / f"truth-{speed}.npz"
-        proc = sim("--speed", speed, "--duration", "3", "--script", str(script), "--truth", str(truth))
+        proc = sitl_process("--speed", speed, "--duration", "3", "--script", str(script),
+                            "--truth", str(truth))
         assert proc.proc.wait(30) == 0, proc.stderr_text()
         wall = float(re.search(r"after (\S+) s wall", proc.stderr_text()).group(1))  # the run, not start-up
         runs[speed] = (wall, load_truth(truth))
@@ -318,10 +189,11 @@ def test_speed_ten_gives_the_same_trajectory_as_real_time(sim, tmp_path) -> None
 
 
 @pytest.mark.slow
-def test_sixty_seconds_at_speed_ten_match_the_plant_without_sockets(sim, tmp_path) -> None:
+def test_sixty_seconds_at_speed_ten_match_the_plant_without_sockets(sitl_process, tmp_path) -> None:
     script = _script(tmp_path / "script.json")
     truth = tmp_path / "truth60.npz"
-    proc = sim("--speed", "10", "--duration", "60", "--script", str(script), "--truth", str(truth))
+    proc = sitl_process("--speed", "10", "--duration", "60", "--script", str(script),
+                        "--truth", str(truth))
     assert proc.proc.wait(60) == 0, proc.stderr_text()
     wall = float(re.search(r"after (\S+) s wall", proc.stderr_text()).group(1))
     log = load_truth(truth)
@@ -340,10 +212,10 @@ def test_sixty_seconds_at_speed_ten_match_the_plant_without_sockets(sim, tmp_pat
     print(f"60 s simulated at --speed 10 in {wall:.2f} s wall")
 
 
-def test_signing_on_the_wire(sim, clients) -> None:
-    proc = sim("--signing-key", KEY_HEX)
-    plain = clients(proc.port)
-    signed = clients(proc.port, key=bytes.fromhex(KEY_HEX))
+def test_signing_on_the_wire(sitl_process, udp_clients) -> None:
+    proc = sitl_process("--signing-key", KEY_HEX)
+    plain = udp_clients(proc.port)
+    signed = udp_clients(proc.port, key=bytes.fromhex(KEY_HEX))
     plain.mav.command_long_send(1, 1, m.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0)
     assert not [x for x in plain.receive(0.5) if x.get_type() == "COMMAND_ACK"]
     assert signed.command(m.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == m.MAV_RESULT_ACCEPTED
@@ -362,42 +234,23 @@ def test_bad_arguments_fail_cleanly(tmp_path) -> None:
         assert done.returncode == 2 and "sim:" in done.stderr, (args, done.stderr)
 
 
-def test_udpout_sends_to_the_given_address_unasked(sim) -> None:
-    listener = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    try:
-        listener.bind(("127.0.0.1", 0))
-        proc = sim("--out", f"127.0.0.1:{listener.getsockname()[1]}", "--speed", "4")
-        listener.settimeout(5.0)
+def test_udpout_sends_to_the_given_address_unasked(sitl_process) -> None:
+    with udp_socket() as listener:
+        proc = sitl_process("--out", f"127.0.0.1:{listener.getsockname()[1]}", "--speed", "4")
         rx = m.MAVLink(None)
-        msg = rx.parse_buffer(listener.recv(65535))[0]
+        msg = rx.parse_buffer(wait_for_datagram(listener, 5.0))[0]
         assert msg.get_type() == "HEARTBEAT" and msg.get_srcSystem() == 1
         assert proc.stop() == 0
-    finally:
-        listener.close()
 
 
-def test_truth_on_zenoh_from_a_loopback_peer(sim) -> None:
-    zenoh = pytest.importorskip("zenoh")
-    probe = socket.socket()
-    probe.bind(("127.0.0.1", 0))
-    port = probe.getsockname()[1]
-    probe.close()
-    endpoint = f"tcp/127.0.0.1:{port}"
-    proc = sim("--truth-zenoh-listen", endpoint, "--speed", "4")
-    cfg = zenoh.Config()
-    cfg.insert_json5("mode", json.dumps("peer"))
-    cfg.insert_json5("listen/endpoints", "[]")
-    cfg.insert_json5("connect/endpoints", json.dumps([endpoint]))
-    cfg.insert_json5("scouting/multicast/enabled", "false")
+def test_truth_on_zenoh_from_a_loopback_peer(sitl_process) -> None:
+    pytest.importorskip("zenoh")
+    endpoint = f"tcp/127.0.0.1:{free_tcp_port()}"
+    proc = sitl_process("--truth-zenoh-listen", endpoint, "--speed", "4")
     rows: list[dict] = []
-    session = zenoh.open(cfg)
-    try:
+    with zenoh_session(connect=[endpoint]) as session:
         session.declare_subscriber("uuv/sitl/truth", lambda s: rows.append(json.loads(s.payload.to_bytes())))
-        end = time.monotonic() + 10.0
-        while len(rows) < 50 and time.monotonic() < end:
-            time.sleep(0.05)
-    finally:
-        session.close()
+        wait_until(lambda: len(rows) >= 50, 10.0, "50 truth rows on Zenoh")
     assert len(rows) >= 50
     assert {"t", "x", "y", "psi", "u", "v", "r", "thrust_1", "pwm_6"} <= set(rows[-1])
     assert rows[-1]["t"] > rows[0]["t"]

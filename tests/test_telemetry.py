@@ -10,6 +10,7 @@ import time
 
 import numpy as np
 import pytest
+from conftest import free_tcp_port, wait_until
 
 from autopilot.config import ConfigError, Section
 from autopilot.telemetry.publisher import TelemetryPublisher, TelemetrySettings, zenoh_config
@@ -40,12 +41,6 @@ def state(seq: int, **over):
     return make_state(0.01 * seq, seq, [0.5 * seq, 2.1, 0.09], [0.3, 0.0, 0.0], **fields)
 
 
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 @pytest.fixture
 def publisher_and_subscriber(request):
     """A started publisher on a free loopback port, and a subscriber client connected to it."""
@@ -53,7 +48,7 @@ def publisher_and_subscriber(request):
     pub = sub = None
     try:
         for _attempt in range(5):  # the free port may be taken between probe and bind: retry
-            endpoint = f"tcp/127.0.0.1:{free_port()}"
+            endpoint = f"tcp/127.0.0.1:{free_tcp_port()}"
             pub = TelemetryPublisher(TelemetrySettings(prefix=PREFIX, listen=(endpoint,),
                                                        encoding=encoding)).start()
             if pub.wait_open(10.0):
@@ -175,9 +170,7 @@ def test_token_disappears_when_publisher_closes(publisher_and_subscriber):
     pub, sub = publisher_and_subscriber
     assert sub.alive()
     pub.close()
-    deadline = time.monotonic() + 5.0
-    while sub.alive(timeout=0.5) and time.monotonic() < deadline:
-        time.sleep(0.05)
+    wait_until(lambda: not sub.alive(timeout=0.5), 5.0, "the liveliness token to disappear")
     assert not sub.alive(timeout=0.5)
 
 

@@ -1,7 +1,7 @@
 """Thrust allocation with limits: body wrench tau -> per-thruster thrusts, commands and PWM.
 
 tau is the body FRD force/moment the dynamic law outputs (paper eq. 12-18, tau = [X, Y, N] in
-N, N, N m); the achieved wrench returned here is what its anti-windup needs (CONTROL.md).
+N, N, N m); the achieved wrench returned here is what its anti-windup needs (docs/control-law.md).
 
 Unconstrained solution (weighted least-norm; Fossen 2011, §12.3.1, eq. 12.252):
 
@@ -49,7 +49,8 @@ from autopilot.allocation.geometry import (
     check_reachable,
     load_layout,
 )
-from autopilot.config import ConfigError, Section, config_dir, load_yaml
+from autopilot.ardusub.rc import PWM_NEUTRAL
+from autopilot.config import ConfigError, Section, config_file, load_yaml
 
 Array = NDArray[np.float64]
 
@@ -113,7 +114,7 @@ class AllocationConfig:
     @classmethod
     def load(cls, path: str | Path | None = None) -> AllocationConfig:
         """Read ``path`` (default ``config/allocation.yaml``; defaults if that file is absent)."""
-        p = Path(path) if path is not None else config_dir() / "allocation.yaml"
+        p = Path(path) if path is not None else config_file("allocation.yaml")
         if path is None and not p.exists():
             return cls()
         return cls.from_mapping(load_yaml(p), str(p))
@@ -297,7 +298,7 @@ class Allocator:
         zeros_n = np.zeros(n)
         return AllocationResult(
             self.axes, _frozen(d), _frozen(np.zeros(k)), _frozen(np.zeros(6)), _frozen(zeros_n.copy()),
-            _frozen(zeros_n.copy()), _frozen(np.full(n, 1500, dtype=np.int64)), bool(error),
+            _frozen(zeros_n.copy()), _frozen(np.full(n, PWM_NEUTRAL, dtype=np.int64)), bool(error),
             _frozen(np.full(k, bool(error))), _frozen(np.zeros(n, dtype=bool)), 1.0, error or None)
 
 

@@ -48,8 +48,8 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from autopilot.allocation.allocator import AllocationResult
-from autopilot.allocation.curves import pwm_from_command
 from autopilot.allocation.geometry import ThrusterLayout
+from autopilot.ardusub.rc import PWM_MAX, PWM_MIN, PWM_NEUTRAL, PWM_PER_UNIT
 
 Array = NDArray[np.float64]
 
@@ -75,6 +75,14 @@ FRAME_FACTORS: dict[str, tuple[tuple[float, ...], ...]] = {
 }
 # output_armed_stabilizing_vectored: which motors are "rear" for forward (-1) / backward (+1).
 _FORWARD_COUPLING_DIRECTION = np.array([-1, -1, 1, 1, 0, 0], dtype=float)
+
+
+def calc_thrust_to_pwm(outputs: ArrayLike) -> NDArray[np.int64]:
+    """AP_Motors6DOF::calc_thrust_to_pwm: motor outputs in [-1, 1] -> integer PWM (us),
+    ``1500 + 400 * output`` within 1100..1900 (the facts in :mod:`autopilot.ardusub.rc`)."""
+    o = np.asarray(outputs, dtype=float)
+    pwm = np.rint(PWM_NEUTRAL + PWM_PER_UNIT * np.where(np.isfinite(o), o, 0.0))
+    return np.clip(pwm, PWM_MIN, PWM_MAX).astype(np.int64)
 
 
 @dataclass(frozen=True)
@@ -117,7 +125,7 @@ class MixerSolution:
     @property
     def pwm(self) -> NDArray[np.int64]:
         """The pulse widths (us) ArduSub will send for these inputs."""
-        return pwm_from_command(self.outputs)[0]
+        return calc_thrust_to_pwm(self.outputs)
 
 
 @dataclass(frozen=True)
@@ -200,7 +208,7 @@ class ArduSubMixer:
 
     def pwm(self, inputs: MixerInputs) -> NDArray[np.int64]:
         """PWM (us, integers 1100..1900) per motor: ``1500 + 400 * output``."""
-        return pwm_from_command(self.outputs(inputs))[0]
+        return calc_thrust_to_pwm(self.outputs(inputs))
 
     def inverse(self, outputs: ArrayLike, solve_for: Sequence[str] | None = None,
                 given: MixerInputs | None = None) -> MixerSolution:

@@ -26,14 +26,12 @@ from typing import Protocol, runtime_checkable
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from autopilot.ardusub.rc import PWM_MAX, PWM_MIN, PWM_NEUTRAL, PWM_PER_UNIT
 from autopilot.config import ConfigError, Section
 
 Array = NDArray[np.float64]
 
-PWM_NEUTRAL = 1500
-PWM_MIN = 1100
-PWM_MAX = 1900
-PWM_PER_UNIT = 400.0  # us per unit of normalised command (ArduSub: PWM = 1500 + 400 * output)
+# The PWM encoding (PWM_MIN/NEUTRAL/MAX, PWM_PER_UNIT us per unit) is ArduSub's: autopilot.ardusub.rc.
 KGF = 9.80665  # N per kilogram-force
 
 # --- Blue Robotics T200 data ------------------------------------------------------------------

@@ -35,6 +35,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from autopilot.allocation.curves import ThrustCurve, curve_from_section, pwm_from_command
+from autopilot.ardusub.rc import PWM_NEUTRAL, PWM_PER_UNIT
 from autopilot.config import ConfigError, Section
 
 Array = NDArray[np.float64]
@@ -146,7 +147,7 @@ class ThrusterLayout:
     def thrusts_from_pwm(self, pwm: ArrayLike) -> Array:
         """Thrusts (N) for ESC pulse widths (us) per thruster (non-finite pulses = neutral)."""
         p = np.asarray(pwm, dtype=float)
-        return self.thrusts_from_commands(np.where(np.isfinite(p), (p - 1500.0) / 400.0, 0.0))
+        return self.thrusts_from_commands(np.where(np.isfinite(p), (p - PWM_NEUTRAL) / PWM_PER_UNIT, 0.0))
 
     def pwm(self, thrusts: ArrayLike) -> NDArray[np.int64]:
         """Integer ESC pulse widths (us, 1100..1900) for thrusts (N); non-finite -> 1500."""

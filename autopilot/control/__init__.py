@@ -16,8 +16,10 @@ from autopilot.control.kinematic import (
 )
 from autopilot.control.registry import (
     PAPER_COMBINATIONS,
+    ControllerSettings,
     build_controller,
     controller_names,
+    controller_settings,
     load_gains,
 )
 from autopilot.control.shunting import shunting_equilibrium, shunting_rate, shunting_step
@@ -27,6 +29,7 @@ __all__ = [
     "Backstepping",
     "BioinspiredBackstepping",
     "BioinspiredSlidingMode",
+    "ControllerSettings",
     "ConventionalBackstepping",
     "HybridController",
     "KinematicOutput",
@@ -35,6 +38,7 @@ __all__ = [
     "SlidingModeSgn",
     "build_controller",
     "controller_names",
+    "controller_settings",
     "load_gains",
     "shunting_equilibrium",
     "shunting_rate",

@@ -1,7 +1,7 @@
 """Dynamic (inner-loop) laws: sliding mode with sgn "SMC" (paper eq. chat), with saturation "SAT"
-(eq. sat) and bioinspired "BSMC" (eq. 18), in the reading of CONTROL.md.
+(eq. sat) and bioinspired "BSMC" (eq. 18), as docs/control-law.md describes them.
 
-Equation numbers are the paper's LaTeX labels, as CONTROL.md cites them (eq. 12-18); the printed
+Equation numbers are the paper's LaTeX labels (docs/control-law.md, equation numbers); the printed
 numbering differs: S is printed (15), tau_eq (19), the sgn law (21), SAT (22), BSMC (23).
 
 Body FRD throughout. Velocity error ``e = V_c - V_a`` (m/s, m/s, rad/s), sliding surface (eq. 12)
@@ -19,7 +19,7 @@ step (the first step after reset has t = dt; sigma = 0 switches the soft start o
 Derivatives (never a raw difference of measurements): ``e_dot = V_c_dot - V_a_dot`` with
 V_c_dot from the kinematic law (its noise-safe source) and V_a_dot by ``accel_source``:
 
-- ``"estimate"`` (default): ``estimate.nu_dot``, the estimator's model-predicted acceleration;
+- ``"estimate"`` (config/controller.yaml): ``estimate.nu_dot``, the estimator's model-predicted acceleration;
   when the estimate carries none, the ``"model"`` prediction below.
 - ``"model"``: ``M^-1 (tau_applied - C(V_a) V_a - D(V_a) V_a)`` with tau_applied the wrench
   acting now: the ``achieved_tau`` passed in, else the previous command (zero at engage).
@@ -31,7 +31,7 @@ implicit equation tau_eq(tau) is solved by one fixed-point iteration per step; t
 mode that alternates sign each step and decays by the factor k_s / (2 Gamma) (0.5 with the
 paper's gains), harmless alone but it is where a discontinuous switching term (SMC) feeds back.
 
-Anti-windup (``anti_windup="conditional"``, the default, conditional integration / clamping):
+Anti-windup (``anti_windup="conditional"``, config/controller.yaml's, conditional integration / clamping):
 when ``achieved_tau`` (the wrench the allocator really produced for the previous command) differs
 from that command on an axis by more than ``anti_windup_tolerance`` (relative, of 1 + |command|),
 that axis is saturated and its integral is frozen, except when e would drive the integral back
@@ -88,15 +88,15 @@ class SlidingModeBase:
     """Common part of the three laws: errors, integral with anti-windup, tau_eq, soft start.
 
     ``model`` gives M and C(V)V + D(V)V; ``Gamma`` (1/s) and ``k_s`` (1/s) are per-axis (scalar
-    broadcast). A subclass defines ``_switching(S, previous, dt) -> (term, memory)``.
+    broadcast). A subclass defines ``_switching(S, previous, dt) -> (term, memory)``. No
+    defaults: the paper's values are config/controller.yaml's (``registry.build_controller``).
     """
 
     name = "SM"
 
-    def __init__(self, model: VehicleModel, Gamma: object = 1.0, k_s: object = 1.0, *,
-                 soft_start_sigma: float = 0.5, accel_source: str = "estimate",
-                 accel_time_constant: float = 0.05, anti_windup: str = "conditional",
-                 anti_windup_tolerance: float = 1e-6) -> None:
+    def __init__(self, model: VehicleModel, Gamma: object, k_s: object, *,
+                 soft_start_sigma: float, accel_source: str, accel_time_constant: float,
+                 anti_windup: str, anti_windup_tolerance: float) -> None:
         self.model = model
         self.Gamma = positive_vector("Gamma", Gamma)
         self.k_s = positive_vector("k_s", k_s)
@@ -291,8 +291,8 @@ class SlidingModeSgn(SlidingModeBase):
 
     name = "SMC"
 
-    def __init__(self, model: VehicleModel, Gamma: object = 1.0, k_s: object = 1.0,
-                 k: object = (2.0, 2.0, 0.2), **options: Any) -> None:
+    def __init__(self, model: VehicleModel, Gamma: object, k_s: object, k: object,
+                 **options: Any) -> None:
         self.k = positive_vector("k", k)
         super().__init__(model, Gamma, k_s, **options)
 
@@ -302,12 +302,12 @@ class SlidingModeSgn(SlidingModeBase):
 
 class SlidingModeSat(SlidingModeBase):
     """SAT, paper eq. sat (printed 22): ``tau = tau_eq + clip(k_sat S, -limit, limit)``; k_sat per
-    axis (the paper's second "k_s", renamed by CONTROL.md), ``limit`` = B_4 = D_4 (N, N, N m)."""
+    axis (the paper's second "k_s", renamed; docs/control-law.md), ``limit`` = B_4 = D_4 (N, N, N m)."""
 
     name = "SAT"
 
-    def __init__(self, model: VehicleModel, Gamma: object = 1.0, k_s: object = 1.0,
-                 k_sat: object = 3.0, limit: object = (1.0, 1.0, 0.03), **options: Any) -> None:
+    def __init__(self, model: VehicleModel, Gamma: object, k_s: object, k_sat: object,
+                 limit: object, **options: Any) -> None:
         self.k_sat = positive_vector("k_sat", k_sat)
         self.limit = positive_vector("limit", limit)
         self._lower = -self.limit
@@ -323,9 +323,8 @@ class BioinspiredSlidingMode(SlidingModeBase):
 
     name = "BSMC"
 
-    def __init__(self, model: VehicleModel, Gamma: object = 1.0, k_s: object = 1.0,
-                 A: object = (3.0, 3.0, 3.0), B: object = (1.0, 1.0, 1.0),
-                 D: object = (1.0, 1.0, 1.0), **options: Any) -> None:
+    def __init__(self, model: VehicleModel, Gamma: object, k_s: object, A: object, B: object,
+                 D: object, **options: Any) -> None:
         self.A = positive_vector("A", A)
         self.B = positive_vector("B", B)
         self.D = positive_vector("D", D)

@@ -1,5 +1,5 @@
 """Kinematic (outer-loop) laws: conventional backstepping "CB" (paper eq. 8) and bioinspired
-backstepping "BB" (paper eq. 11), in the reading of CONTROL.md (surge line with sin/cos fixed).
+backstepping "BB" (paper eq. 11), as docs/control-law.md describes them (surge line with sin/cos fixed).
 
 Inertial-frame tracking error (NED): ``e = [x_r - x, y_r - y, wrap(psi_r - psi)]``. Commanded body
 FRD velocity ``V_c = [u_c, v_c, r_c]`` (m/s, m/s, rad/s):
@@ -11,13 +11,13 @@ FRD velocity ``V_c = [u_c, v_c, r_c]`` (m/s, m/s, rad/s):
 with ``q = e`` for CB and ``q = L`` (shunting outputs driven by e, eq. 7) for BB, and
 ``V_r = [u_r, v_r, r_r] = J(psi_r)^T eta_r_dot`` (eq. jac). Under perfect velocity tracking this
 gives ``e_x_dot = -k_a q1``, ``e_y_dot = -k_a q2``, ``e_psi_dot = -k_b q3`` (eq. 23-27).
-Equation numbers are the paper's LaTeX labels, as CONTROL.md cites them (CB is printed (10)).
+Equation numbers are the paper's LaTeX labels (docs/control-law.md, equation numbers; CB is printed (10)).
 
 ``V_c_dot``, which the dynamic law needs, is never a raw difference. ``vc_dot_source``:
 
-- ``"analytic"`` (default): the chain rule of the law above, with psi_dot = r and e_dot taken from
-  the estimate's velocity and the reference's derivatives, and for BB L_dot from the shunting ODE
-  (eq. 7) at the current L and e. No differencing at all.
+- ``"analytic"`` (config/controller.yaml): the chain rule of the law above, with psi_dot = r and
+  e_dot taken from the estimate's velocity and the reference's derivatives, and for BB L_dot
+  from the shunting ODE (eq. 7) at the current L and e. No differencing at all.
 - ``"filtered"``: a first-order low-pass of the difference of successive V_c (time constant
   ``vc_dot_time_constant``, s); 0 on the first step after reset.
 
@@ -94,13 +94,14 @@ class Backstepping:
     """The common backstepping law of eq. 8/11; subclasses choose q (the error or its shunting).
 
     ``k_a`` (1/s) and ``k_b`` (1/s) are the position and heading gains; ``vc_dot_source`` and
-    ``vc_dot_time_constant`` (s) choose how V_c_dot is obtained (module docstring).
+    ``vc_dot_time_constant`` (s) choose how V_c_dot is obtained (module docstring). No defaults:
+    the paper's values are config/controller.yaml's (``registry.build_controller``).
     """
 
     name = "backstepping"
 
-    def __init__(self, k_a: float, k_b: float, *, vc_dot_source: str = "analytic",
-                 vc_dot_time_constant: float = 0.05) -> None:
+    def __init__(self, k_a: float, k_b: float, *, vc_dot_source: str,
+                 vc_dot_time_constant: float) -> None:
         self.k_a = positive_number("k_a", k_a)
         self.k_b = positive_number("k_b", k_b)
         self.vc_dot_source = vc_dot_source    # validated and resolved by the property setter
@@ -245,7 +246,7 @@ class Backstepping:
 
 
 class ConventionalBackstepping(Backstepping):
-    """CB, paper eq. 8 (CONTROL.md reading): q = e, the NED tracking error. Gains k_a (1/s) on
+    """CB, paper eq. 8 (docs/control-law.md): q = e, the NED tracking error. Gains k_a (1/s) on
     position, k_b (1/s) on heading. V_c jumps with the initial error at engage."""
 
     name = "CB"
@@ -259,20 +260,19 @@ class ConventionalBackstepping(Backstepping):
 
 
 class BioinspiredBackstepping(Backstepping):
-    """BB, paper eq. 11 (CONTROL.md reading): q = L, shunting outputs (eq. 7) driven by the NED
+    """BB, paper eq. 11 (docs/control-law.md): q = L, shunting outputs (eq. 7) driven by the NED
     error, bounded in (-D, B), so |V_c - R(e_psi) V_r| <= k_a (B_1 + B_2) in surge/sway and
     k_b B_3 in yaw whatever the initial error: no speed jump at engage.
 
-    Each step advances L exactly over ``dt`` with the *current* error held (CONTROL.md exact
-    step), then uses the new L. ``A`` (1/s) is the passive decay rate, ``B``, ``D`` the upper and
+    Each step advances L exactly over ``dt`` with the *current* error held (docs/control-law.md,
+    exact step), then uses the new L. ``A`` (1/s) is the passive decay rate, ``B``, ``D`` the upper and
     lower bounds (dimensionless, as the errors they are driven by are in m and rad).
     """
 
     name = "BB"
 
-    def __init__(self, k_a: float, k_b: float, A: object = (4.0, 4.0, 4.0),
-                 B: object = (1.0, 1.0, 1.0), D: object = (1.0, 1.0, 1.0), *,
-                 vc_dot_source: str = "analytic", vc_dot_time_constant: float = 0.05) -> None:
+    def __init__(self, k_a: float, k_b: float, A: object, B: object, D: object, *,
+                 vc_dot_source: str, vc_dot_time_constant: float) -> None:
         self.A = positive_vector("A", A)
         self.B = positive_vector("B", B)
         self.D = positive_vector("D", D)

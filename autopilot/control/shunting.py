@@ -1,4 +1,4 @@
-"""The shunting model of bioinspired neural dynamics (paper eq. 6-7; CONTROL.md).
+"""The shunting model of bioinspired neural dynamics (paper eq. 6-7; docs/control-law.md).
 
     L_dot = -A L + (B - L) f(e) - (D + L) g(e),   f(e) = max(e, 0),  g(e) = max(-e, 0)
 

@@ -137,7 +137,7 @@ class _MixerOutput(_OutputStage):
         sent = np.round(sticks / self.quantum) * self.quantum
         f, lat, yaw = (float(v) * self.gain for v in sent)
         thrusts = self._thrusts_from_inputs(MixerInputs(yaw=yaw, forward=f, lateral=lat))
-        return Setpoint(msg, self._matrix @ thrusts, tuple(float(v) for v in sticks), thrusts, scaled)
+        return Setpoint(msg, self._matrix @ thrusts, tuple(float(v) for v in sent), thrusts, scaled)
 
 
 class ManualControlOutput(_MixerOutput):

@@ -29,7 +29,7 @@ explicitly with ``initialize(eta, nu, t)``.
 
 ``estimate_at(t)`` is a prediction of the means only; it never changes the filters. Its
 ``nu_dot`` is the model's acceleration ``M^-1 (tau - C nu - D nu)`` at the estimated velocity and
-the current input: the acceleration CONTROL.md asks for (e_dot from the model, not a difference).
+the current input: the acceleration docs/control-law.md asks for (e_dot from the model, not a difference).
 
 Use in a loop (one vehicle)::
 
@@ -71,8 +71,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from autopilot.config import ConfigError, Section, config_dir, load_yaml
-from autopilot.estimation.dynamic_ekf import DynamicEKF, velocity_rk4_floats
+from autopilot.config import ConfigError, Section, config_file, load_yaml
+from autopilot.estimation.dynamic_ekf import DynamicEKF
 from autopilot.estimation.float_kalman import Rows, Vector, all_finite, diagonal_rows, healthy_covariance
 from autopilot.estimation.gating import RejectionStreaks, squared_distance
 from autopilot.estimation.kinematic_kf import KINEMATIC_KINDS, KinematicKF, pose_step_floats, wrap_heading
@@ -179,7 +179,7 @@ def estimator_config_from_mapping(mapping: Mapping[str, Any] | None,
 
 def load_estimator_config(path: str | os.PathLike[str] | None = None) -> EstimatorConfig:
     """Read ``config/estimator.yaml`` (or ``path``); a bad or unknown key raises ConfigError."""
-    p = Path(path) if path is not None else config_dir() / "estimator.yaml"
+    p = Path(path) if path is not None else config_file("estimator.yaml")
     if path is None and not p.exists():
         return EstimatorConfig()
     return estimator_config_from_mapping(load_yaml(p), str(p))
@@ -452,7 +452,7 @@ class StateEstimator:
         nu = nu_now = self._dyn.mean_floats()
         model = self._model_floats
         for h, tau in self._substeps(self._t, t_end):  # floats: inf/nan propagate, nothing raises
-            nu_next = velocity_rk4_floats(model, nu, tau, h)
+            nu_next = model.rk4(nu, tau, h)
             eta = pose_step_floats(eta, nu, nu_next, h)
             nu = nu_next
         if not (all_finite(eta) and all_finite(nu)):

@@ -18,7 +18,7 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
-from autopilot.config import ConfigError, Section, config_dir, load_yaml
+from autopilot.config import ConfigError, Section, config_file, config_names, load_yaml
 from autopilot.guidance.paths import Circle, ReferencePath, StraightLine
 from autopilot.guidance.waypoints import HEADING_MODES, WaypointPath
 
@@ -80,14 +80,14 @@ def path_from_config(mapping: Mapping[str, Any], source: str = "<path>") -> Refe
 
 def available_paths() -> list[str]:
     """Names of the bundled paths (``config/paths/<name>.yaml``)."""
-    return sorted(p.stem for p in (config_dir() / "paths").glob("*.yaml"))
+    return config_names("paths")
 
 
 def load_path(name_or_path: str) -> ReferencePath:
     """A bundled path by name (``paper_straight``, ``paper_circle``, ``waypoints``) or a YAML file."""
     p = Path(name_or_path)
     if p.suffix not in (".yaml", ".yml"):
-        p = config_dir() / "paths" / f"{name_or_path}.yaml"
+        p = config_file("paths", f"{name_or_path}.yaml")
     if not p.exists():
         raise ConfigError(str(p), "<file>", f"no such path; bundled paths: {', '.join(available_paths())}")
     return path_from_config(load_yaml(p), str(p))

@@ -2,7 +2,8 @@
 
 Each helper returns one ``pymavlink.dialects.v20.ardupilotmega`` message object, unpacked: the
 endpoint (:class:`autopilot.link.transport.MavlinkEndpoint`) packs it with our own ids, sequence
-and signature. Values come from the MAVLink common message set and ArduSub (FIELD-NOTES.md):
+and signature. ArduSub's modes are in :mod:`autopilot.ardusub.modes`. Values come from the
+MAVLink common message set and ArduSub (docs/ardusub.md):
 SET_MESSAGE_INTERVAL is MAV_CMD 511 (param1 message id, param2 interval in us, -1 disables),
 COMPONENT_ARM_DISARM is MAV_CMD 400 (param1 1 arm / 0 disarm, param2 21196 forces),
 DO_SET_MODE is MAV_CMD 176 (param1 MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, param2 the custom mode).
@@ -10,35 +11,15 @@ DO_SET_MODE is MAV_CMD 176 (param1 MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, param2 the
 
 from __future__ import annotations
 
-import enum
 import math
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
+from autopilot.ardusub.identity import COMPANION_AUTOPILOT, COMPANION_MAV_TYPE
+from autopilot.ardusub.modes import ArduSubMode
+
 FORCE_ARM_MAGIC = 21196  # ArduPilot's param2 that bypasses the pre-arm checks
 STATUSTEXT_MAX_BYTES = 50
-
-
-class ArduSubMode(enum.IntEnum):
-    """ArduSub flight modes: the HEARTBEAT ``custom_mode`` values (ArduSub mode.h)."""
-
-    STABILIZE = 0
-    ACRO = 1
-    ALT_HOLD = 2
-    AUTO = 3
-    GUIDED = 4
-    CIRCLE = 7
-    SURFACE = 9
-    POSHOLD = 16
-    MANUAL = 19
-
-
-def ardusub_mode_name(custom_mode: int) -> str:
-    """The mode's name, or ``MODE_<n>`` for a number ArduSub does not define."""
-    try:
-        return ArduSubMode(custom_mode).name
-    except ValueError:
-        return f"MODE_{custom_mode}"
 
 
 def message_id(message: int | str) -> int:
@@ -98,4 +79,4 @@ def statustext(text: str, severity: int = mavlink2.MAV_SEVERITY_INFO) -> mavlink
 def heartbeat(system_status: int = mavlink2.MAV_STATE_ACTIVE) -> mavlink2.MAVLink_heartbeat_message:
     """Our 1 Hz HEARTBEAT as an onboard controller (MAV_TYPE_ONBOARD_CONTROLLER, no autopilot)."""
     return mavlink2.MAVLink_heartbeat_message(
-        mavlink2.MAV_TYPE_ONBOARD_CONTROLLER, mavlink2.MAV_AUTOPILOT_INVALID, 0, 0, system_status, 3)
+        COMPANION_MAV_TYPE, COMPANION_AUTOPILOT, 0, 0, system_status, 3)

@@ -24,8 +24,8 @@ from dataclasses import dataclass
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
+from autopilot.ardusub.modes import ardusub_mode_name
 from autopilot.estimation.measurements import Measurement, MeasurementKind
-from autopilot.link.commands import ardusub_mode_name
 
 BODY_VELOCITY_FRAMES = frozenset({mavlink2.MAV_FRAME_BODY_FRD, mavlink2.MAV_FRAME_BODY_OFFSET_NED})
 _VEHICLE_TYPES_NOT = frozenset({mavlink2.MAV_TYPE_GCS, mavlink2.MAV_TYPE_ONBOARD_CONTROLLER})
@@ -143,7 +143,7 @@ def decode_heartbeat(msg: mavlink2.MAVLink_message, component: int | None = 1) -
     """A vehicle's status from its HEARTBEAT; ``None`` for other messages, for heartbeats of
     non-vehicles (ground stations, onboard controllers, MAV_AUTOPILOT_INVALID) and, unless
     ``component`` is None, of components other than ``component`` (the autopilot is 1: ArduSub's
-    armed bit is read from its HEARTBEAT, FIELD-NOTES.md)."""
+    armed bit is read from its HEARTBEAT, docs/ardusub.md)."""
     if msg.get_type() != "HEARTBEAT":
         return None
     if component is not None and msg.get_srcComponent() != component:

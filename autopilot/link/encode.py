@@ -4,15 +4,17 @@ Three outputs (config ``output``), each taking normalized commands in [-1, 1] in
 (``forward`` +x, ``lateral`` +y to starboard, ``yaw`` +z rate, clockwise seen from above):
 
 - ``ardusub-manual``: MANUAL_CONTROL, ``x`` forward, ``y`` lateral, ``r`` yaw in -1000..1000
-  (integers), ``z`` = 500 (ArduSub's neutral throttle), buttons 0 (FIELD-NOTES.md).
+  (integers), ``z`` = 500 (ArduSub's neutral throttle), buttons 0 (docs/ardusub.md).
 - ``ardusub-rc``: RC_CHANNELS_OVERRIDE, ch4 yaw, ch5 forward, ch6 lateral as
   1500 + 400 * value us (1100..1900); every other channel UINT16_MAX ("ignore this field"), or 0
   on ch4-6 to release them to the pilot (:func:`rc_release`).
 - ``ardusub-passthrough``: per-motor PWM (us) on configured RC channels for motors set to
   RCINn passthrough (:class:`PassthroughLayout`); unused channels UINT16_MAX.
 
-A value above the range is clamped (``clamped`` flag). Any non-finite input makes the whole message
-neutral (``nonfinite`` flag): a NaN upstream means the command cannot be trusted in any axis.
+The output kinds are named in :mod:`autopilot.ardusub.outputs`, the channel map, PWM range and
+MANUAL_CONTROL ranges in :mod:`autopilot.ardusub.rc`. A value above the range is clamped
+(``clamped`` flag). Any non-finite input makes the whole message neutral (``nonfinite`` flag): a
+NaN upstream means the command cannot be trusted in any axis.
 """
 
 from __future__ import annotations
@@ -23,18 +25,21 @@ from dataclasses import dataclass
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
-OUTPUTS = ("ardusub-manual", "ardusub-rc", "ardusub-passthrough")
-
-MANUAL_LIMIT = 1000
-MANUAL_Z_NEUTRAL = 500
-PWM_NEUTRAL = 1500
-PWM_MIN = 1100
-PWM_MAX = 1900
-PWM_HALF_RANGE = 400
-RC_IGNORE = 65535  # UINT16_MAX: "ignore this field" (RC_CHANNELS_OVERRIDE, all channels)
-RC_RELEASE = 0  # ch1-8: "release this channel back to the RC radio"
-RC_CHANNELS = 18
-RC_YAW, RC_FORWARD, RC_LATERAL = 4, 5, 6  # ArduSub RCMAP defaults
+from autopilot.ardusub.rc import (
+    MANUAL_XYR_LIMIT,
+    MANUAL_Z_NEUTRAL,
+    PWM_MAX,
+    PWM_MIN,
+    PWM_NEUTRAL,
+    PWM_PER_UNIT,
+    RC_FORWARD,
+    RC_IGNORE,
+    RC_LATERAL,
+    RC_OVERRIDE_CHANNELS,
+    RC_RELEASABLE_LOW,
+    RC_RELEASE,
+    RC_YAW,
+)
 
 
 @dataclass(frozen=True)
@@ -56,11 +61,11 @@ def _normalized(values: Sequence[float]) -> tuple[list[float], bool, bool]:
 
 
 def _stick(v: float) -> int:
-    return max(-MANUAL_LIMIT, min(MANUAL_LIMIT, round(v * MANUAL_LIMIT)))
+    return max(-MANUAL_XYR_LIMIT, min(MANUAL_XYR_LIMIT, round(v * MANUAL_XYR_LIMIT)))
 
 
 def _pwm(v: float) -> int:
-    return max(PWM_MIN, min(PWM_MAX, round(PWM_NEUTRAL + PWM_HALF_RANGE * v)))
+    return max(PWM_MIN, min(PWM_MAX, round(PWM_NEUTRAL + PWM_PER_UNIT * v)))
 
 
 def manual_control(target_system: int, forward: float, lateral: float, yaw: float) -> Encoded:
@@ -78,7 +83,7 @@ def manual_control_neutral(target_system: int) -> mavlink2.MAVLink_manual_contro
 
 def _override(target_system: int, target_component: int,
               channels: dict[int, int]) -> mavlink2.MAVLink_rc_channels_override_message:
-    raw = [RC_IGNORE] * RC_CHANNELS
+    raw = [RC_IGNORE] * RC_OVERRIDE_CHANNELS
     for ch, value in channels.items():
         raw[ch - 1] = value
     return mavlink2.MAVLink_rc_channels_override_message(target_system, target_component, *raw)
@@ -104,7 +109,7 @@ def rc_release(target_system: int, target_component: int,
                ) -> mavlink2.MAVLink_rc_channels_override_message:
     """RC_CHANNELS_OVERRIDE giving ``channels`` (1..8) back to the RC radio (value 0)."""
     for ch in channels:
-        if not 1 <= ch <= 8:
+        if ch not in RC_RELEASABLE_LOW:
             raise ValueError(f"only channels 1..8 can be released, got {ch}")
     return _override(target_system, target_component, dict.fromkeys(channels, RC_RELEASE))
 
@@ -120,9 +125,9 @@ class PassthroughLayout:
             raise ValueError("passthrough needs at least one channel")
         if len(set(self.channels)) != len(self.channels):
             raise ValueError(f"passthrough channels repeat: {self.channels}")
-        bad = [c for c in self.channels if not 1 <= c <= RC_CHANNELS]
+        bad = [c for c in self.channels if not 1 <= c <= RC_OVERRIDE_CHANNELS]
         if bad:
-            raise ValueError(f"passthrough channels must be 1..{RC_CHANNELS}, got {bad}")
+            raise ValueError(f"passthrough channels must be 1..{RC_OVERRIDE_CHANNELS}, got {bad}")
 
 
 def passthrough_pwm(target_system: int, target_component: int, layout: PassthroughLayout,

@@ -39,7 +39,6 @@ from __future__ import annotations
 
 import asyncio
 import collections
-import hashlib
 import logging
 import socket
 import time
@@ -49,6 +48,13 @@ from typing import Any, Protocol
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
+from autopilot.ardusub.identity import COMPANION_COMPONENT, GCS_SYSID_DEFAULT, VEHICLE_SYSID_DEFAULT
+from autopilot.ardusub.signing import (
+    SafeSigningMAVLink,
+    setup_signing,
+    signing_key_from_passphrase,
+    signing_timestamp_now,
+)
 from autopilot.config import Section
 
 log = logging.getLogger(__name__)
@@ -57,7 +63,6 @@ MAVLinkMessage = mavlink2.MAVLink_message
 MessageCallback = Callable[[MAVLinkMessage], None]
 
 _MARKERS = (mavlink2.PROTOCOL_MARKER_V2, mavlink2.PROTOCOL_MARKER_V1)
-_SIGNING_EPOCH_S = 1420070400  # MAVLink signing timestamps count 10 us units from 2015-01-01 UTC
 _WARN_INTERVAL_S = 5.0
 
 
@@ -97,11 +102,6 @@ class EndpointAddress:
         return EndpointAddress(mode, host, port)
 
 
-def signing_key_from_passphrase(passphrase: str) -> bytes:
-    """The 32-byte MAVLink 2 signing key of a passphrase: SHA-256, as MAVProxy's ``signing setup``."""
-    return hashlib.sha256(passphrase.encode("utf-8")).digest()
-
-
 @dataclass(frozen=True)
 class LinkSettings:
     """How one endpoint talks to one vehicle.
@@ -118,9 +118,9 @@ class LinkSettings:
     """
 
     url: str
-    source_system: int = 255
-    source_component: int = mavlink2.MAV_COMP_ID_ONBOARD_COMPUTER
-    vehicle_sysid: int | None = 1
+    source_system: int = GCS_SYSID_DEFAULT
+    source_component: int = COMPANION_COMPONENT
+    vehicle_sysid: int | None = VEHICLE_SYSID_DEFAULT
     signing_key: bytes | None = None
     sign_outgoing: bool = True
     link_id: int = 0
@@ -160,10 +160,9 @@ class LinkSettings:
             EndpointAddress.parse(url)
         except LinkError as exc:
             raise section.error("url", str(exc)) from None
-        source_system = section.take_int("source_system", 255, min=1, max=255)
-        source_component = section.take_int("source_component", mavlink2.MAV_COMP_ID_ONBOARD_COMPUTER,
-                                            min=0, max=255)
-        vehicle_sysid = section.take_raw("vehicle_sysid", 1)
+        source_system = section.take_int("source_system", GCS_SYSID_DEFAULT, min=1, max=255)
+        source_component = section.take_int("source_component", COMPANION_COMPONENT, min=0, max=255)
+        vehicle_sysid = section.take_raw("vehicle_sysid", VEHICLE_SYSID_DEFAULT)
         valid_sysid = (isinstance(vehicle_sysid, int) and not isinstance(vehicle_sysid, bool)
                        and 1 <= vehicle_sysid <= 255)
         if vehicle_sysid is not None and not valid_sysid:
@@ -236,40 +235,6 @@ class LinkCounters:
         return out
 
 
-class _MAVLink(mavlink2.MAVLink):
-    """pymavlink's MAVLink with signature checking in the safe order.
-
-    pymavlink 2.4's ``check_signature`` records a stream's timestamp *before* it verifies the
-    signature, so one forged packet with a far-future timestamp would make every genuine packet
-    of that stream look like a replay. Here the signature is verified first; the replay rule
-    (timestamps must increase per link/system/component; a new stream may be at most 60 s behind
-    our clock) is the same.
-    """
-
-    def check_signature(self, msgbuf: bytearray, srcSystem: int, srcComponent: int) -> bool:
-        signing = self.signing
-        assert signing.secret_key is not None
-        digest = hashlib.sha256(signing.secret_key + bytes(msgbuf[:-6])).digest()[:6]
-        if digest != bytes(msgbuf[-6:]):
-            return False
-        tlow, thigh = self.mav_sign_unpacker.unpack(msgbuf[-12:-6])
-        timestamp = tlow + (thigh << 32)
-        stream_key = (msgbuf[-13], srcSystem, srcComponent)
-        last = signing.stream_timestamps.get(stream_key)
-        if last is not None and timestamp <= last:
-            return False
-        if last is None and timestamp + 6_000_000 < signing.timestamp:
-            return False
-        signing.stream_timestamps[stream_key] = timestamp
-        signing.timestamp = max(signing.timestamp, timestamp)
-        return True
-
-
-def signing_timestamp_now() -> int:
-    """The MAVLink 2 signing time stamp of now: 10 us units since 2015-01-01 UTC."""
-    return int(max(time.time() - _SIGNING_EPOCH_S, 0) * 100_000)
-
-
 class MavlinkEndpoint(asyncio.DatagramProtocol):
     """One MAVLink 2 UDP endpoint: parse, filter, count, queue and send. Open with :meth:`open`."""
 
@@ -281,7 +246,8 @@ class MavlinkEndpoint(asyncio.DatagramProtocol):
         self.vehicle_sysid = settings.vehicle_sysid
         self.on_message = on_message
         self.recorder = recorder
-        self.mav = _MAVLink(None, srcSystem=settings.source_system, srcComponent=settings.source_component)
+        self.mav = SafeSigningMAVLink(None, srcSystem=settings.source_system,
+                                      srcComponent=settings.source_component)
         self.mav.robust_parsing = True
         if settings.signing_key is not None:
             self._setup_signing(settings)
@@ -529,14 +495,12 @@ class MavlinkEndpoint(asyncio.DatagramProtocol):
 
     # ----------------------------------------------------------------- helpers
     def _setup_signing(self, settings: LinkSettings) -> None:
-        signing = self.mav.signing
-        signing.secret_key = settings.signing_key
-        signing.sign_outgoing = settings.sign_outgoing
-        signing.link_id = settings.link_id
-        signing.timestamp = signing_timestamp_now()
+        assert settings.signing_key is not None
         allowed: Collection[int] = frozenset(
             getattr(mavlink2, f"MAVLINK_MSG_ID_{name}") for name in settings.allow_unsigned)
-        signing.allow_unsigned_callback = lambda _mav, msg_id: msg_id in allowed
+        setup_signing(self.mav, settings.signing_key, timestamp=signing_timestamp_now(),
+                      link_id=settings.link_id, sign_outgoing=settings.sign_outgoing,
+                      allow_unsigned=allowed)
 
     def _warn(self, topic: str, fmt: str, *args: object) -> None:
         """Log a warning at most once per 5 s per topic, so a flood cannot flood the log."""

@@ -14,6 +14,7 @@ import sys
 import time
 from pathlib import Path
 
+from autopilot.ardusub.outputs import OUTPUT_KINDS, OUTPUTS
 from autopilot.config import ConfigError
 from autopilot.service.config import load_service_config
 
@@ -34,8 +35,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--controller", help="e.g. BB+BSMC, CB+SAT (control.controller)")
     parser.add_argument("--mission", help="path name in config/paths or a YAML file (mission.path)")
     parser.add_argument("--frame", choices=("absolute", "relative"), help="mission.frame")
-    parser.add_argument("--output", choices=("ardusub-manual", "ardusub-rc", "ardusub-passthrough"),
-                        help="output.kind")
+    parser.add_argument("--output", choices=OUTPUTS,
+                        help="output.kind: " + "; ".join(f"{k}: {v}" for k, v in OUTPUT_KINDS.items()))
     parser.add_argument("--vehicle", help="vehicle name in config/vehicles")
     parser.add_argument("--zenoh-listen", action="append", metavar="ENDPOINT",
                         help="Zenoh listen endpoint (repeatable; replaces telemetry.listen)")

@@ -11,14 +11,15 @@ from typing import Any
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from autopilot.allocation import AllocationConfig
-from autopilot.config import ConfigError, Section, config_dir, load_yaml
+from autopilot.ardusub.modes import ArduSubMode
+from autopilot.ardusub.outputs import DEFAULT_OUTPUT, OUTPUTS, PASSTHROUGH_CHANNELS_DEFAULT
+from autopilot.ardusub.rc import PILOT_GAIN_DEFAULT, RC_OVERRIDE_CHANNELS
+from autopilot.config import ConfigError, Section, config_file, load_yaml
 from autopilot.control.registry import build_controller, controller_names, load_gains
+from autopilot.core.safety import Geofence
 from autopilot.estimation import EstimatorConfig, load_estimator_config
 from autopilot.guidance import load_path
-from autopilot.link.commands import ArduSubMode
-from autopilot.link.encode import OUTPUTS
 from autopilot.link.transport import LinkSettings
-from autopilot.core.safety import Geofence
 from autopilot.telemetry.publisher import TelemetrySettings
 from autopilot.vehicle import VehicleModel, load_vehicle
 
@@ -29,9 +30,9 @@ class OutputConfig:
     gain (MANUAL_CONTROL only, in (0, 1]), the RC channels of passthrough, the flight mode to
     request, and whether to arm at start / disarm on exit."""
 
-    kind: str = "ardusub-manual"
-    pilot_gain: float = 0.5
-    passthrough_channels: tuple[int, ...] = (9, 10, 11, 12)
+    kind: str = DEFAULT_OUTPUT
+    pilot_gain: float = PILOT_GAIN_DEFAULT
+    passthrough_channels: tuple[int, ...] = PASSTHROUGH_CHANNELS_DEFAULT
     mode: ArduSubMode = ArduSubMode.MANUAL
     arm: bool = True
     disarm_on_exit: bool = True
@@ -74,7 +75,7 @@ class ServiceConfig:
 
 def _resolve(name: str) -> Path:
     p = Path(name)
-    return p if p.is_absolute() or p.exists() else config_dir() / p
+    return p if p.is_absolute() or p.exists() else config_file(p)
 
 
 def _range(sec: Section, name: str) -> tuple[float, float]:
@@ -125,14 +126,15 @@ def service_config_from_mapping(data: Mapping[str, Any], source: str) -> Service
     ctl.done()
 
     out = root.take_section("output")
-    kind = out.take_str("kind", "ardusub-manual", choices=OUTPUTS)
-    gain = out.take_float("pilot_gain", 0.5, min=0.1, max=1.0)
-    raw_channels = out.take_vector("passthrough_channels", (9, 10, 11, 12))
+    kind = out.take_str("kind", DEFAULT_OUTPUT, choices=OUTPUTS)
+    gain = out.take_float("pilot_gain", PILOT_GAIN_DEFAULT, min=0.1, max=1.0)
+    raw_channels = out.take_vector("passthrough_channels", PASSTHROUGH_CHANNELS_DEFAULT)
     if any(c != int(c) for c in raw_channels):
         raise out.error("passthrough_channels", f"RC channels are whole numbers, got {list(raw_channels)}")
     channels = tuple(int(c) for c in raw_channels)
-    if any(c < 1 or c > 18 for c in channels):
-        raise out.error("passthrough_channels", f"RC channels are 1..18, got {list(channels)}")
+    if any(c < 1 or c > RC_OVERRIDE_CHANNELS for c in channels):
+        raise out.error("passthrough_channels",
+                        f"RC channels are 1..{RC_OVERRIDE_CHANNELS}, got {list(channels)}")
     mode_name = out.take_str("mode", "MANUAL", choices=[m.name for m in ArduSubMode])
     output = OutputConfig(kind, gain, channels, ArduSubMode[mode_name], out.take_bool("arm", True),
                           out.take_bool("disarm_on_exit", True))
@@ -183,7 +185,7 @@ def load_service_config(path: str | os.PathLike[str] | None = None,
                         overrides: Mapping[str, Any] | None = None) -> ServiceConfig:
     """Load and validate the service config; ``overrides`` maps dotted keys to values
     (``{"mavlink.url": "udpout:127.0.0.1:14551"}``) applied before validation."""
-    p = Path(path) if path is not None else config_dir() / "service.yaml"
+    p = Path(path) if path is not None else config_file("service.yaml")
     data = load_yaml(p)
     for dotted, value in (overrides or {}).items():
         node = data

@@ -4,7 +4,7 @@ The default event loop rounds its timeouts up to whole milliseconds (epoll), so 
 that sleeps with ``asyncio.sleep`` wakes 1-2 ms late: at 500 cycles per second (a SITL vehicle
 at 5x) that is most of the period. :class:`DeadlineWaker` sleeps in a thread with
 ``time.sleep`` (nanosecond timer) and resolves the awaited future with
-``call_soon_threadsafe``, which wakes the loop at once (FIELD-NOTES: p99 ~0.4 ms against ~2.3 ms).
+``call_soon_threadsafe``, which wakes the loop at once (docs/ardusub.md: p99 ~0.4 ms against ~2.3 ms).
 One consumer at a time awaits one deadline; times are local monotonic seconds.
 """
 

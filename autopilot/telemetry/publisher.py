@@ -124,7 +124,7 @@ def zenoh_config(settings: TelemetrySettings) -> Any:
     cfg.insert_json5("connect/endpoints", json.dumps(list(settings.connect)))
     for path, value in settings.passthrough.items():
         cfg.insert_json5(path, json.dumps(value))
-    # Last, so nothing passed through can turn it back on (FIELD-NOTES: never multicast here).
+    # Last, so nothing passed through can turn it back on (docs/ardusub.md: never multicast here).
     cfg.insert_json5("scouting/multicast/enabled", "false")
     return cfg
 

@@ -29,7 +29,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from autopilot.config import ConfigError, Section, config_dir, load_yaml
+from autopilot.config import ConfigError, Section, config_file, config_names, load_yaml
 
 Array = NDArray[np.float64]
 
@@ -209,12 +209,12 @@ def vehicle_path(name: str) -> Path:
     p = Path(name)
     if p.suffix in (".yaml", ".yml"):
         return p
-    return config_dir() / "vehicles" / f"{name}.yaml"
+    return config_file("vehicles", f"{name}.yaml")
 
 
 def available_vehicles() -> list[str]:
     """Names of the bundled vehicles (``config/vehicles/<name>.yaml``)."""
-    return sorted(p.stem for p in (config_dir() / "vehicles").glob("*.yaml"))
+    return config_names("vehicles")
 
 
 def load_vehicle_yaml(name: str) -> tuple[dict[str, Any], str]:

@@ -50,15 +50,11 @@ import numpy as np
 import yaml
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
-from autopilot.allocation import load_allocator
-from autopilot.config import config_dir
-from autopilot.control.registry import build_controller
-from autopilot.estimation import StateEstimator
-from autopilot.guidance import load_path
+from autopilot.config import config_file
+from autopilot.core.output import AllocatedOutput
 from autopilot.link.decode import decode_measurements
-from autopilot.core.mission import Mission
-from autopilot.core.output import build_output
 from autopilot.service.config import load_service_config
+from autopilot.service.wiring import build_autopilot
 from autopilot.telemetry.schema import StateSample, encode_state
 from sim.bench import Case
 from sim.processes import stop_popen
@@ -70,27 +66,21 @@ PERIOD = 0.01  # s, the default 100 Hz loop
 # ----------------------------------------------------------------------------- offline cycle
 
 class _Cycle:
-    """The service's per-cycle work on the core objects built as ``CompanionService`` builds them."""
+    """The service's per-cycle work: the core it builds (``build_autopilot``) stepped on decoded
+    MAVLink, its setpoint packed, the telemetry sample encoded."""
 
     def __init__(self) -> None:
         cfg = load_service_config(overrides={"recording.directory": "", "telemetry.enabled": False})
-        self.model = cfg.model()
-        self.controller = build_controller(cfg.controller, self.model, cfg.gains)
-        self.estimator = StateEstimator(self.model, cfg.estimator)
-        self.allocator = load_allocator(cfg.vehicle, cfg.allocation)
-        self.output = build_output(cfg.output.kind, self.allocator, 1, pilot_gain=cfg.output.pilot_gain)
-        self.mission = Mission(load_path(cfg.mission_path), cfg.mission_frame)
+        self.core = build_autopilot(cfg)
+        self.core.observe_vehicle(armed=True)
         self.tx = mavlink2.MAVLink(None, srcSystem=255, srcComponent=191)
         self.vehicle = mavlink2.MAVLink(None, srcSystem=1, srcComponent=1)
         self.rx = mavlink2.MAVLink(None)
         self.k = 0
-        self.achieved = np.zeros(3)
         for _ in range(20):  # initialise the estimator with a position and a heading fix
             self._fuse(self.k * PERIOD)
             self.k += 1
-        t = self.k * PERIOD
-        est = self.estimator.estimate_at(t)
-        self.mission.engage(est.eta, t)
+        self.core.step(self.k * PERIOD, PERIOD)  # engage
 
     def _fuse(self, t: float) -> None:
         """One cycle's inbound traffic: ATTITUDE every cycle, LOCAL_POSITION_NED every second one."""
@@ -105,24 +95,21 @@ class _Cycle:
         for msg in msgs:
             for parsed in self.rx.parse_buffer(msg.pack(self.vehicle)) or []:
                 for m in decode_measurements(parsed).measurements:
-                    self.estimator.add(m)
+                    self.core.add_measurement(m)
 
     def step(self) -> bytes:
         t = self.k * PERIOD
         self._fuse(t - 0.003)  # the measurements arrive a little before the deadline
-        est = self.estimator.estimate_at(t)
-        ref = self.mission.reference(t)
-        command = self.controller.step(est, ref, PERIOD, achieved_tau=self.achieved)
-        allocation = self.allocator.allocate(command.tau)
-        setpoint = self.output.setpoint(allocation)
-        self.achieved = setpoint.achieved_tau
-        self.estimator.set_input(setpoint.achieved_tau, t)
-        packet = setpoint.message.pack(self.tx)
+        r = self.core.step(t, PERIOD)
+        assert r.estimate is not None and r.reference is not None and r.command is not None
+        assert r.setpoint.message is not None
+        packet = r.setpoint.message.pack(self.tx)
+        est, ref, command = r.estimate, r.reference, r.command
         internals = {k: np.asarray(v, dtype=float) for k, v in command.internals.items() if np.size(v) == 3}
         encode_state(StateSample(t=t, seq=self.k, eta=est.eta, nu=est.nu, eta_ref=ref.eta,
                                  eta_ref_dot=ref.eta_dot, error=ref.eta - est.eta, v_c=command.velocity,
-                                 tau=command.tau, thrust=setpoint.achieved_tau,
-                                 output=np.asarray(setpoint.values, dtype=float), internals=internals))
+                                 tau=command.tau, thrust=r.setpoint.thrusts,
+                                 output=np.asarray(r.setpoint.values, dtype=float), internals=internals))
         self.k += 1
         return packet
 
@@ -137,16 +124,20 @@ def _piece(name: str) -> Callable[[], Callable[[], object]]:
         for _ in range(50):
             c.step()
         t = c.k * PERIOD
-        est = c.estimator.estimate_at(t)
-        ref = c.mission.reference(t)
-        command = c.controller.step(est, ref, PERIOD, achieved_tau=c.achieved)
-        allocation = c.allocator.allocate(command.tau)
+        core = c.core
+        assert core.estimator is not None and isinstance(core.output, AllocatedOutput)
+        est = core.estimator.estimate_at(t)
+        ref = core.mission.reference(t)
+        command = core.controller.step(est, ref, PERIOD)
+        allocator, stage = core.output.allocator, core.output.stage
+        allocation = allocator.allocate(command.tau)
+        estimator = core.estimator
         pieces: dict[str, Callable[[], object]] = {
-            "estimate_at": lambda: c.estimator.estimate_at(t),
-            "mission": lambda: c.mission.reference(t),
-            "controller": lambda: c.controller.step(est, ref, PERIOD, achieved_tau=c.achieved),
-            "allocation": lambda: c.allocator.allocate(command.tau),
-            "output": lambda: c.output.setpoint(allocation).message.pack(c.tx),
+            "estimate_at": lambda: estimator.estimate_at(t),
+            "mission": lambda: core.mission.reference(t),
+            "controller": lambda: core.controller.step(est, ref, PERIOD),
+            "allocation": lambda: allocator.allocate(command.tau),
+            "output": lambda: stage.setpoint(allocation).message.pack(c.tx),  # type: ignore[union-attr]
         }
         return pieces[name]
     return setup
@@ -309,7 +300,7 @@ def _internal_latencies(tlog: Path, since: float) -> np.ndarray:
 
 
 def _config_for_rate(rate: float, tmp: Path) -> Path:
-    data = yaml.safe_load((config_dir() / "service.yaml").read_text())
+    data = yaml.safe_load(config_file("service.yaml").read_text())
     data["control"]["rate"] = float(rate)
     path = tmp / f"service-{int(rate)}.yaml"
     path.write_text(yaml.safe_dump(data))

@@ -19,6 +19,7 @@ from numpy.typing import NDArray
 from autopilot.allocation import ArduSubMixer, MixerInputs, ThrusterLayout
 from autopilot.allocation.curves import pwm_from_command
 from autopilot.allocation.geometry import PLANAR_AXES
+from autopilot.ardusub.rc import PWM_NEUTRAL
 from sim.sitl.params import FRAME_CUSTOM, FRAME_VECTORED, FRAME_VECTORED_6DOF
 from sim.sitl.vehicle import MotorMixer
 
@@ -50,7 +51,7 @@ def build_mixer(layout: ThrusterLayout) -> MotorMixer:
             mixer = mixers.get(dirs)
             if mixer is None:
                 mixer = mixers.setdefault(dirs, ArduSubMixer(layout.frame, dirs))
-            pwm = np.full(n, 1500.0)
+            pwm = np.full(n, float(PWM_NEUTRAL))
             pwm[:mixer.n_motors] = mixer.pwm(MixerInputs.from_array(axes))
             return pwm
 

@@ -18,6 +18,7 @@ import sys
 import time
 from types import FrameType
 
+from autopilot.ardusub.signing import signing_timestamp
 from autopilot.config import ConfigError
 from sim.plant import (
     DEFAULT_PHYSICS_RATE,
@@ -30,7 +31,7 @@ from sim.plant import (
 from sim.sitl import build_mixer, frame_config_of
 from sim.sitl.server import ScriptedPilot, SitlServer, load_script, parse_address
 from sim.sitl.truth import TruthRecorder, ZenohTruth
-from sim.sitl.vehicle import SitlConfig, SitlVehicle, signing_timestamp
+from sim.sitl.vehicle import SitlConfig, SitlVehicle
 
 log = logging.getLogger(__name__)
 

@@ -23,6 +23,8 @@ import math
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, field
 
+from autopilot.ardusub.identity import GCS_SYSID_DEFAULT
+
 MAV_PARAM_TYPE_INT8 = 2
 MAV_PARAM_TYPE_INT16 = 4
 MAV_PARAM_TYPE_REAL32 = 9
@@ -39,7 +41,7 @@ SERVO_FUNCTION_MOTOR1 = 33     # k_motor1 .. k_motor8 = 33..40
 SERVO_FUNCTION_RCIN1 = 51      # k_rcin1 .. k_rcin16 = 51..66
 MAX_MOTORS = 8
 
-SYSID_MYGCS_DEFAULT = 255
+SYSID_MYGCS_DEFAULT = GCS_SYSID_DEFAULT  # 255, the companion's sysid too (autopilot.ardusub.identity)
 FS_PILOT_TIMEOUT_DEFAULT = 3.0  # s (ArduSub default)
 
 

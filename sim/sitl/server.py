@@ -30,6 +30,8 @@ from pathlib import Path
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
+from autopilot.ardusub.rc import RC_IGNORE
+from autopilot.ardusub.signing import setup_signing
 from sim.sitl.truth import TruthRecorder
 from sim.sitl.vehicle import SitlVehicle
 
@@ -95,10 +97,7 @@ class ScriptedPilot:
         self._packets: list[bytes] = []
         self._mav = mavlink.MAVLink(self, gcs_system_id, GCS_COMPONENT)
         if signing_key is not None:
-            self._mav.signing.secret_key = signing_key
-            self._mav.signing.sign_outgoing = True
-            self._mav.signing.link_id = 1
-            self._mav.signing.timestamp = signing_timestamp
+            setup_signing(self._mav, signing_key, link_id=1, timestamp=signing_timestamp)
 
     def write(self, data: bytes) -> None:
         self._packets.append(bytes(data))
@@ -116,7 +115,7 @@ class ScriptedPilot:
                 x, y, z, r = (list(e.values) + [0, 0, 500, 0][len(e.values):])[:4]
                 self._mav.send(self._mav.manual_control_encode(self._target, x, y, z, r, 0))
             else:
-                ch = (list(e.values) + [65535] * 8)[:8]
+                ch = (list(e.values) + [RC_IGNORE] * 8)[:8]
                 self._mav.send(self._mav.rc_channels_override_encode(self._target, 1, *ch))
         out, self._packets = self._packets, []
         return out

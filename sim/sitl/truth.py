@@ -11,7 +11,7 @@ hold one array per column, written on ``close()``. ``load_truth(path)`` reads ei
 
 Zenoh (optional): each row is also put as a JSON object on ``<key>`` (default
 ``uuv/sitl/truth``) from a *peer* session with multicast scouting off and loopback TCP endpoints
-only (FIELD-NOTES: Zenoh must never use multicast on these machines).
+only (docs/ardusub.md: Zenoh must never use multicast on these machines).
 """
 
 from __future__ import annotations

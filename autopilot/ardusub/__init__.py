@@ -1,0 +1,13 @@
+"""ArduSub facts, each written once: what the companion service, the SITL vehicle, the config
+validation and the CLIs must agree on about the ArduSub they talk to.
+
+- :mod:`.modes`: the flight modes (HEARTBEAT ``custom_mode`` numbers) and which set the guided flag.
+- :mod:`.rc`: the RC input channel map, the PWM range (us) and the MANUAL_CONTROL / RC override
+  ranges, the pilot gain and the override expiry.
+- :mod:`.outputs`: the output kinds (config ``output.kind``, CLI ``--output``).
+- :mod:`.identity`: who is who on the wire (GCS sysid, component ids, HEARTBEAT type/autopilot).
+- :mod:`.signing`: MAVLink 2 signing (timestamps, keys) and the fix of pymavlink's check order.
+
+Nothing here depends on the rest of ``autopilot`` (only :mod:`.signing` and :mod:`.identity`
+import pymavlink), so every layer can import it without cycles.
+"""
