@@ -4,13 +4,26 @@ the registry that builds it by name, and the gains file."""
 from __future__ import annotations
 
 import copy
+import inspect
 import math
 
 import numpy as np
 import pytest
 
 from autopilot.config import ConfigError
-from autopilot.control import PAPER_COMBINATIONS, build_controller, controller_names, load_gains
+from autopilot.control import (
+    PAPER_COMBINATIONS,
+    BioinspiredBackstepping,
+    BioinspiredSlidingMode,
+    ConventionalBackstepping,
+    SlidingModeBase,
+    SlidingModeSat,
+    SlidingModeSgn,
+    build_controller,
+    controller_names,
+    controller_settings,
+    load_gains,
+)
 from autopilot.guidance import paper_circle, paper_straight
 from autopilot.state import Estimate, NonFiniteInputError, Reference
 from autopilot.vehicle.model import load_vehicle
@@ -316,6 +329,22 @@ def test_the_gains_file_holds_the_papers_values_and_every_key_is_tested():
     for name in PAPER_COMBINATIONS:
         a, b = replay(build_controller(name, MODEL, {})), replay(build_controller(name, MODEL))
         np.testing.assert_array_equal(a[-1].tau, b[-1].tau)
+
+
+def test_the_gains_file_is_the_only_place_a_gain_is_defaulted():
+    """The law classes have no defaults: every gain and option comes from config/controller.yaml."""
+    for cls in (ConventionalBackstepping, BioinspiredBackstepping, SlidingModeBase, SlidingModeSgn,
+                SlidingModeSat, BioinspiredSlidingMode):
+        defaulted = [p.name for p in inspect.signature(cls).parameters.values()
+                     if p.default is not inspect.Parameter.empty]
+        assert defaulted == [], (cls.__name__, defaulted)
+    # A gains file that leaves keys out takes the bundled file's values for them.
+    settings = controller_settings({"dynamic": {"anti_windup": "off", "smc": {"k": 3.0}}})
+    paper = controller_settings()
+    assert settings.dynamic["anti_windup"] == "off"
+    assert settings.dynamic["anti_windup_tolerance"] == paper.dynamic["anti_windup_tolerance"]
+    assert settings.switching["SMC"]["k"] == (3.0, 3.0, 3.0)
+    assert settings.kinematic == paper.kinematic and settings.switching["BSMC"] == paper.switching["BSMC"]
 
 
 def history(controller):

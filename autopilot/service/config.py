@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import os
 from collections.abc import Mapping
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -18,7 +18,7 @@ from autopilot.config import ConfigError, Section, config_file, load_yaml
 from autopilot.control.registry import build_controller, controller_names, load_gains
 from autopilot.core.safety import Geofence
 from autopilot.estimation import EstimatorConfig, load_estimator_config
-from autopilot.guidance import load_path
+from autopilot.guidance import ReferencePath, load_path
 from autopilot.link.transport import LinkSettings
 from autopilot.telemetry.publisher import TelemetrySettings
 from autopilot.vehicle import VehicleModel, load_vehicle
@@ -41,7 +41,11 @@ class OutputConfig:
 @dataclass(frozen=True)
 class ServiceConfig:
     """The validated ``config/service.yaml``: times in s (``heartbeat_timeout``, ``link_timeout``,
-    ``state_timeout``), ``rate`` and ``streams`` in Hz, the geofence in NED metres."""
+    ``state_timeout``), ``rate`` and ``streams`` in Hz, the geofence in NED metres.
+
+    Names are resolved once, here: ``vehicle_model`` is the loaded vehicle of ``vehicle``,
+    ``path`` the loaded reference path of ``mission_path``, ``layout`` the vehicle's thrusters
+    (None for a vehicle without any); the names stay for reports."""
 
     source: str
     vehicle: str
@@ -63,14 +67,12 @@ class ServiceConfig:
     recording_dir: str
     record_tlog: bool
     record_cycles: bool
+    vehicle_model: VehicleModel
+    path: ReferencePath
 
     def model(self) -> VehicleModel:
-        """The vehicle model named by ``vehicle`` (config/vehicles)."""
-        return load_vehicle(self.vehicle)
-
-    def with_overrides(self, **changes: Any) -> ServiceConfig:
-        """A copy with the given fields replaced (no re-validation)."""
-        return replace(self, **changes)
+        """The vehicle model named by ``vehicle`` (loaded once, at validation)."""
+        return self.vehicle_model
 
 
 def _resolve(name: str) -> Path:
@@ -145,7 +147,7 @@ def service_config_from_mapping(data: Mapping[str, Any], source: str) -> Service
     mission_frame = mis.take_str("frame", "absolute", choices=("absolute", "relative"))
     mis.done()
     try:
-        load_path(mission_path)
+        path = load_path(mission_path)
     except ConfigError as exc:
         raise mis.error("path", f"{mission_path!r}: {exc}") from exc
 
@@ -178,6 +180,7 @@ def service_config_from_mapping(data: Mapping[str, Any], source: str) -> Service
         mission_frame=mission_frame, state_timeout=state_timeout,
         geofence=Geofence(enabled, x0, x1, y0, y1), telemetry=telemetry,
         recording_dir=recording_dir, record_tlog=record_tlog, record_cycles=record_cycles,
+        vehicle_model=model, path=path,
     )
 
 

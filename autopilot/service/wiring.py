@@ -13,7 +13,6 @@ from autopilot.core.mission import Mission
 from autopilot.core.output import build_output_model
 from autopilot.core.safety import Watchdog
 from autopilot.estimation import StateEstimator
-from autopilot.guidance import load_path
 from autopilot.service.config import ServiceConfig
 
 
@@ -27,7 +26,7 @@ def build_autopilot(config: ServiceConfig) -> Autopilot:
                                 channels=config.output.passthrough_channels)
     return Autopilot(
         controller=build_controller(config.controller, model, config.gains),
-        mission=Mission(load_path(config.mission_path), config.mission_frame),
+        mission=Mission(config.path, config.mission_frame),
         output=output,
         estimator=StateEstimator(model, config.estimator),
         watchdog=Watchdog(config.state_timeout, config.geofence),
