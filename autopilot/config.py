@@ -44,7 +44,7 @@ def bundled_config_dir() -> Path:
     install, or ``PYTHONPATH`` set to a clone) the checkout's own ``config/``, so code and
     config always come from the same tree."""
     checkout = Path(__file__).resolve().parent.parent
-    if (checkout / "pyproject.toml").is_file() and (checkout / "config" / "__init__.py").is_file():
+    if (checkout / "pyproject.toml").is_file() and (checkout / "config" / "service.yaml").is_file():
         return checkout / "config"
     try:
         root = importlib.resources.files(BUNDLED_CONFIG_PACKAGE)

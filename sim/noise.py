@@ -10,7 +10,7 @@ rad; body FRD velocity m/s, m/s, rad/s):
   them), and scale as a random walk, ``Q dt / period``, when the step dt differs (the convention of
   ``config/estimator.yaml``, so plant and filter agree).
 - **measurement noise**, ten times the process variances, added to what the sensors report at
-  every step: ``z[k] = x[k] + v[k]``, ``v[k] ~ N(0, 10 diag(Q))``, heading wrapped to (-pi, pi].
+  every step: ``z[k] = x[k] + v[k]``, ``v[k] ~ N(0, 10 diag(Q))``, heading wrapped to [-pi, pi).
   The sensors are a position fix ``[x, y]``, a heading ``psi``, a body velocity ``[u, v]`` (DVL)
   and a yaw rate ``r`` (gyro), all at every step.
 
@@ -90,7 +90,7 @@ def process_noise(noise: NoiseModel, rng: np.random.Generator, dt: float,
 
 
 def measured_state(state: Array, noise: NoiseModel, rng: np.random.Generator) -> Array:
-    """``z = x + v``, ``v ~ N(0, R)``, shape of ``state`` ``(..., 6)``; heading wrapped to (-pi, pi]."""
+    """``z = x + v``, ``v ~ N(0, R)``, shape of ``state`` ``(..., 6)``; heading wrapped to [-pi, pi)."""
     state = np.asarray(state, dtype=float)
     z = state + rng.standard_normal(state.shape) * np.sqrt(noise.measurement_var)
     return np.concatenate([z[..., :2], wrap_angle(z[..., 2:3]), z[..., 3:]], axis=-1)

@@ -166,7 +166,7 @@ PAPER_SENSOR_NOISE_VARIANCE: tuple[float, float, float, float, float, float] = t
 class PlantState:
     """The true state at simulated time ``t`` (s).
 
-    ``eta`` NED pose [x, y, psi] (m, m, rad, psi wrapped to (-pi, pi]); ``nu`` body FRD velocity
+    ``eta`` NED pose [x, y, psi] (m, m, rad, psi wrapped to [-pi, pi)); ``nu`` body FRD velocity
     [u, v, r]; ``thrust`` the actual force of each thruster (N, after the lag); ``nu_dot`` the body
     acceleration at the start of the last step (m/s^2, m/s^2, rad/s^2); ``depth`` (m, down).
     """

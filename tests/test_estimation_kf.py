@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 from filterpy.kalman import KalmanFilter
@@ -13,9 +15,9 @@ from autopilot.estimation.gating import (
     mahalanobis_squared,
     squared_distance,
 )
-from autopilot.estimation.kinematic_kf import KinematicKF, pose_step, pose_step_floats, wrap_heading
+from autopilot.estimation.kinematic_kf import KinematicKF, pose_step, pose_step_floats
 from autopilot.estimation.measurements import MeasurementKind
-from autopilot.vehicle.model import load_vehicle, wrap_angle
+from autopilot.vehicle.model import load_vehicle, wrap_angle, wrap_angle_float
 
 K = MeasurementKind
 
@@ -115,11 +117,19 @@ def test_gate_helpers() -> None:
     assert streaks.of(K.POSITION) == 2  # immutable
 
 
-def test_scalar_heading_wrap_matches_the_models() -> None:
-    angles = [-7.0, -np.pi, -3.0, 0.0, 3.0, np.pi, 3.2, 7.0, 4 * np.pi + 0.1]
-    for a in angles:
-        assert wrap_heading(a) == pytest.approx(float(wrap_angle(a)), abs=1e-12)
-    assert wrap_heading(-np.pi) == np.pi
+def test_one_wrap_convention_in_both_forms() -> None:
+    """``wrap_angle`` (numpy) and ``wrap_angle_float`` agree bit for bit, on [-pi, pi)."""
+    rng = np.random.default_rng(3)
+    angles = [-7.0, -np.pi, -3.0, 0.0, 3.0, np.pi, 3.2, 7.0, 4 * np.pi + 0.1, 3 * np.pi, -5 * np.pi,
+              np.nextafter(-np.pi, -4.0), np.nextafter(np.pi, 4.0), 1e-300, -1e-300,
+              *rng.uniform(-50.0, 50.0, 200)]
+    wrapped = wrap_angle(np.array(angles))
+    for a, w in zip(angles, wrapped, strict=True):
+        assert wrap_angle_float(float(a)) == w
+        assert -np.pi <= w < np.pi
+        assert abs(math.remainder(a - w, 2 * np.pi)) < 1e-12
+    assert wrap_angle_float(np.pi) == wrap_angle(np.pi) == -np.pi
+    assert math.isnan(wrap_angle_float(math.inf)) and math.isnan(wrap_angle_float(math.nan))
 
 
 # ---- the float hot path against filterpy ------------------------------------------------------
@@ -152,16 +162,16 @@ class ReferenceKF:
         G = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
         Q = np.diag(self.q_rate * h) + (2.0 * self.tau_c * h) * (G @ P_nu @ G.T)
         self.f.predict(u=(eta_next - F @ eta)[:, None], B=np.eye(3), F=F, Q=Q)
-        self.f.x[2, 0] = wrap_heading(float(self.f.x[2, 0]))
+        self.f.x[2, 0] = wrap_angle_float(float(self.f.x[2, 0]))
 
     def update(self, kind: MeasurementKind, z: np.ndarray, R: np.ndarray) -> None:
         H = {K.POSITION: np.eye(3)[:2], K.HEADING: np.eye(3)[2:]}[kind]
         if kind is K.HEADING:  # z moved to within pi of the estimate: filterpy's y is then wrapped
             psi = float(self.f.x[2, 0])
-            z = np.array([psi + wrap_heading(float(z[0]) - psi)])
+            z = np.array([psi + wrap_angle_float(float(z[0]) - psi)])
         self.f.update(z.reshape(-1, 1), R=R, H=H)
         self.f.P = 0.5 * (self.f.P + self.f.P.T)
-        self.f.x[2, 0] = wrap_heading(float(self.f.x[2, 0]))
+        self.f.x[2, 0] = wrap_angle_float(float(self.f.x[2, 0]))
 
 
 def test_pose_step_floats_match_the_numpy_step() -> None:

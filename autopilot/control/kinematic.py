@@ -45,11 +45,11 @@ from autopilot.control._checks import (
 )
 from autopilot.control.shunting import shunting_rate, shunting_step
 from autopilot.state import Estimate, Reference
+from autopilot.vehicle.model import wrap_angle, wrap_angle_float
 
 Array = NDArray[np.float64]
 
 VC_DOT_SOURCES = ("analytic", "filtered")
-_TWO_PI = 2.0 * math.pi
 
 
 def _parts_single(a: Array) -> list[float]:
@@ -158,11 +158,12 @@ class Backstepping:
         single = eta.ndim == eta_r.ndim == nu.ndim == eta_r_dot.ndim == eta_r_ddot.ndim == 1
         # One vehicle: Python floats and math are ~10x cheaper than 0-d numpy arrays; a batch
         # uses numpy. The formulas below are written once and work on both.
-        cos, sin, parts, vec = (math.cos, math.sin, _parts_single, _vec_single) if single else \
-            (np.cos, np.sin, _parts_batch, _vec_batch)
+        cos, sin, wrap, parts, vec = \
+            (math.cos, math.sin, wrap_angle_float, _parts_single, _vec_single) if single else \
+            (np.cos, np.sin, wrap_angle, _parts_batch, _vec_batch)
         x, y, psi = parts(eta)
         x_r, y_r, psi_r = parts(eta_r)
-        e_psi = (psi_r - psi + math.pi) % _TWO_PI - math.pi
+        e_psi = wrap(psi_r - psi)
         e = vec(x_r - x, y_r - y, e_psi)
         check_batch_shape(self.name, self._shape, e.shape)
 

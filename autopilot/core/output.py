@@ -173,10 +173,11 @@ class PassthroughOutput(_OutputStage):
                  channels: tuple[int, ...] = outputs.PASSTHROUGH_CHANNELS_DEFAULT) -> None:
         self.allocator = allocator
         motors = [t.motor for t in allocator.layout.thrusters]
-        if any(m is None for m in motors) or max(motors) > len(channels):  # type: ignore[type-var]
+        numbered = [m for m in motors if m is not None]
+        if len(numbered) < len(motors) or max(numbered) > len(channels):
             raise ValueError(f"passthrough needs an RC channel for every thruster's motor; "
                              f"motors {motors}, channels {list(channels)}")
-        self._channel_of = [channels[m - 1] for m in motors]  # type: ignore[operator]
+        self._channel_of = [channels[m - 1] for m in numbered]
         self.layout = encode.PassthroughLayout(tuple(self._channel_of))
         self.target_system = target_system
         self.target_component = target_component

@@ -12,7 +12,7 @@ Asynchronous, multi-rate measurements (``Measurement``: kind, time stamp, value)
 2. predicts both filters to ``measurement.t``: the EKF (``dynamic_ekf.py``) with the vehicle
    model driven by the input set with ``set_input`` (piecewise constant, change points honoured),
    the KF (``kinematic_kf.py``) with the EKF's velocity through ``J(psi)``;
-3. gates the innovation (chi-square, ``gating.py``; heading innovations wrapped to (-pi, pi]):
+3. gates the innovation (chi-square, ``gating.py``; heading innovations wrapped to [-pi, pi)):
    inside the gate the filter updates (``ACCEPTED``), outside it does not (``GATED``). After
    ``max_consecutive_rejections`` gated measurements of one kind in a row, the next gated one
    re-initialises the measured components from it, with the measurement variance and zero
@@ -75,10 +75,10 @@ from autopilot.config import ConfigError, Section, config_file, load_yaml
 from autopilot.estimation.dynamic_ekf import DynamicEKF
 from autopilot.estimation.float_kalman import Rows, Vector, all_finite, diagonal_rows, healthy_covariance
 from autopilot.estimation.gating import RejectionStreaks, squared_distance
-from autopilot.estimation.kinematic_kf import KINEMATIC_KINDS, KinematicKF, pose_step_floats, wrap_heading
+from autopilot.estimation.kinematic_kf import KINEMATIC_KINDS, KinematicKF, pose_step_floats
 from autopilot.estimation.measurements import Measurement, MeasurementKind
 from autopilot.state import Estimate
-from autopilot.vehicle.model import VehicleModel
+from autopilot.vehicle.model import VehicleModel, wrap_angle_float
 
 Array = NDArray[np.float64]
 
@@ -437,7 +437,7 @@ class StateEstimator:
     def estimate_at(self, t: float) -> Estimate:
         """The predicted estimate at ``t`` (s); the filters are not changed.
 
-        ``eta`` NED (heading in (-pi, pi]), ``nu`` body FRD, ``nu_dot`` the model acceleration at
+        ``eta`` NED (heading in [-pi, pi)), ``nu`` body FRD, ``nu_dot`` the model acceleration at
         ``nu`` under the input at that time (zero if that is not finite, e.g. an absurd input).
         A ``t`` before the filter time gives the estimate at the filter time; the horizon is at
         most ``max_gap`` s: the returned ``Estimate.t`` is the time actually predicted to.
@@ -462,13 +462,13 @@ class StateEstimator:
         nu_dot = model.acceleration(nu, self._input_floats_at(t_end))
         if not all_finite(nu_dot):
             nu_dot = _ZERO3
-        return Estimate(eta=np.array((eta[0], eta[1], wrap_heading(eta[2]))), nu=np.array(nu),
+        return Estimate(eta=np.array((eta[0], eta[1], wrap_angle_float(eta[2]))), nu=np.array(nu),
                         nu_dot=np.array(nu_dot), t=t_end)
 
     # ---- internals -------------------------------------------------------------------------
 
     def _validated(self, m: Measurement, settings: _KindSettings) -> tuple[float, Vector, Rows] | None:
-        """(t, z, R) of a well-formed measurement, else None. Heading values wrapped to (-pi, pi]."""
+        """(t, z, R) of a well-formed measurement, else None. Heading values wrapped to [-pi, pi)."""
         try:
             t = float(m.t)
             z = tuple(np.asarray(m.value, dtype=float).reshape(settings.size).tolist())
@@ -482,7 +482,7 @@ class StateEstimator:
         if R is None or not (math.isfinite(t) and all_finite(z)):
             return None
         if m.kind is MeasurementKind.HEADING:
-            z = (wrap_heading(z[0]),)
+            z = (wrap_angle_float(z[0]),)
         return t, z, R
 
     def _add(self, m: Measurement) -> Outcome:

@@ -24,7 +24,7 @@ default 0.05 s consistent (~2.9). The cross-covariance of the two filters is ign
 into two filters is the paper's.
 
 Measurements (linear): position ``[x, y]`` (m, NED) and heading ``psi`` (rad). The heading
-innovation is wrapped to (-pi, pi] and the heading state is kept in (-pi, pi].
+innovation is wrapped to [-pi, pi) and the heading state is kept in [-pi, pi) (``wrap_angle_float``).
 
 A filterpy ``KalmanFilter`` holds the state and covariance; the prediction and filterpy's
 Joseph-form update are evaluated on floats (``float_kalman.py``: the control loop's hot path),
@@ -49,6 +49,7 @@ from autopilot.estimation.float_kalman import (
     symmetric,
 )
 from autopilot.estimation.measurements import MeasurementKind
+from autopilot.vehicle.model import wrap_angle_float
 
 Array = NDArray[np.float64]
 
@@ -59,17 +60,6 @@ COMPONENTS: dict[MeasurementKind, tuple[int, ...]] = {
 """The pose components (0 x, 1 y, 2 psi) each kind measures: the rows of its ``H``."""
 
 KINEMATIC_KINDS = frozenset(COMPONENTS)
-
-
-def wrap_heading(angle: float) -> float:
-    """A scalar angle (rad) wrapped to (-pi, pi]; the fast scalar form of ``model.wrap_angle``.
-
-    ``nan`` for a non-finite angle (``math.remainder`` would raise for an infinite one).
-    """
-    if not math.isfinite(angle):
-        return math.nan
-    w = math.remainder(angle, 2.0 * math.pi)
-    return math.pi if w == -math.pi else w
 
 
 def _midpoint(eta: Vector, nu0: Vector, nu1: Vector, h: float) -> tuple[float, ...]:
@@ -120,8 +110,8 @@ class KinematicKF(LinearMeasurementFilter):
         self._store((x, y, psi), tuple(map(tuple, np.asarray(P, dtype=float).reshape(3, 3).tolist())))
 
     def _store(self, x: Vector, P: Rows) -> None:
-        """Store the state with its heading wrapped to (-pi, pi]."""
-        self._state.store((x[0], x[1], wrap_heading(x[2])), P)
+        """Store the state with its heading wrapped to [-pi, pi)."""
+        self._state.store((x[0], x[1], wrap_angle_float(x[2])), P)
 
     # ---- prediction ---------------------------------------------------------------------------
 
@@ -158,9 +148,9 @@ class KinematicKF(LinearMeasurementFilter):
     # ---- measurements -------------------------------------------------------------------------
 
     def innovation_floats(self, kind: MeasurementKind, z: Vector, R: Rows) -> tuple[Vector, Rows]:
-        """(y, S) of a position or heading measurement; the heading innovation wrapped to (-pi, pi]."""
+        """(y, S) of a position or heading measurement; the heading innovation wrapped to [-pi, pi)."""
         x, P = self._state.floats()
         y, S = innovation(x, P, COMPONENTS[kind], z, R)
         if kind is MeasurementKind.HEADING:
-            y = (wrap_heading(y[0]),)
+            y = (wrap_angle_float(y[0]),)
         return y, S

@@ -27,14 +27,11 @@ from numpy.typing import ArrayLike
 
 from autopilot.guidance.paths import ReferencePath, _finite, _reference
 from autopilot.state import Reference
+from autopilot.vehicle.model import wrap_angle_float
 
 HEADING_MODES = ("path", "fixed")
 _MAX_STEP_SLOPE = 15.0 / 8.0      # max of d/dtau of the quintic smooth step
 _MIN_BLEND_SPEED_RATIO = 0.1      # reject turns that pass this close to a standstill (heading "path")
-
-
-def _wrap(a: float) -> float:
-    return (a + math.pi) % (2.0 * math.pi) - math.pi
 
 
 class WaypointPath(ReferencePath):
@@ -155,7 +152,7 @@ class WaypointPath(ReferencePath):
             return course + offset, 0.0, 0.0
         ref = float(self._courses[k])
         speed_sq = vx * vx + vy * vy
-        course = ref + _wrap(math.atan2(vy, vx) - ref)
+        course = ref + wrap_angle_float(math.atan2(vy, vx) - ref)
         cross = vx * ay - vy * ax
         rate = cross / speed_sq
         rate_dot = (vx * jy - vy * jx) / speed_sq - 2.0 * cross * (vx * ax + vy * ay) / (speed_sq * speed_sq)

@@ -5,7 +5,7 @@ or ``time_usec / 1e6``), never the time of arrival, so a faster-than-real-time S
 log give the same estimates. Mapping (frames named; units SI):
 
 - LOCAL_POSITION_NED (``time_boot_ms``) -> POSITION ``[x, y]`` (m, NED);
-- ATTITUDE (``time_boot_ms``) -> HEADING ``[psi]`` (rad, yaw from north, wrapped to (-pi, pi])
+- ATTITUDE (``time_boot_ms``) -> HEADING ``[psi]`` (rad, yaw from north, wrapped to [-pi, pi))
   and YAW_RATE ``[r]`` (rad/s, body FRD z rate ``yawspeed``);
 - ODOMETRY (``time_usec``) -> BODY_VELOCITY ``[u, v]`` (m/s, body FRD) only when
   ``child_frame_id`` (the frame of the twist) is body-fixed (MAV_FRAME_BODY_FRD, or the deprecated
@@ -26,6 +26,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from autopilot.ardusub.modes import ardusub_mode_name
 from autopilot.estimation.measurements import Measurement, MeasurementKind
+from autopilot.vehicle.model import wrap_angle_float
 
 BODY_VELOCITY_FRAMES = frozenset({mavlink2.MAV_FRAME_BODY_FRD, mavlink2.MAV_FRAME_BODY_OFFSET_NED})
 _VEHICLE_TYPES_NOT = frozenset({mavlink2.MAV_TYPE_GCS, mavlink2.MAV_TYPE_ONBOARD_CONTROLLER})
@@ -59,12 +60,6 @@ def _finite(*values: float) -> bool:
     return all(math.isfinite(v) for v in values)
 
 
-def _wrap(angle: float) -> float:
-    """Wrap to (-pi, pi]."""
-    wrapped = math.remainder(angle, 2.0 * math.pi)
-    return math.pi if wrapped == -math.pi else wrapped
-
-
 def _source(msg: mavlink2.MAVLink_message) -> str:
     return f"{msg.get_type()}:{msg.get_srcSystem()}"
 
@@ -84,7 +79,7 @@ def decode_attitude(msg: mavlink2.MAVLink_attitude_message) -> Decoded:
     out: list[Measurement] = []
     rejected: list[str] = []
     if _finite(msg.yaw):
-        out.append(Measurement.of(MeasurementKind.HEADING, t, _wrap(msg.yaw), source=src))
+        out.append(Measurement.of(MeasurementKind.HEADING, t, wrap_angle_float(msg.yaw), source=src))
     else:
         rejected.append(f"{src}: non-finite yaw {msg.yaw!r}")
     if _finite(msg.yawspeed):

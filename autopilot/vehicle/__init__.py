@@ -8,6 +8,7 @@ from autopilot.vehicle.model import (
     ned_to_body,
     rotation,
     wrap_angle,
+    wrap_angle_float,
 )
 
 __all__ = [
@@ -18,4 +19,5 @@ __all__ = [
     "ned_to_body",
     "rotation",
     "wrap_angle",
+    "wrap_angle_float",
 ]

@@ -22,6 +22,7 @@ N vehicles steps in one call; nothing is mutated in place.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -34,11 +35,26 @@ from autopilot.config import ConfigError, Section, config_file, config_names, lo
 Array = NDArray[np.float64]
 
 
+_TWO_PI = 2.0 * math.pi
+
+
 def wrap_angle(a: ArrayLike) -> Array:
-    """Wrap angles (rad) to (-pi, pi]."""
+    """Angles (rad) wrapped to [-pi, pi): the project's one convention (numpy, any shape).
+
+    ``(a + pi) mod 2 pi - pi``; the mod can round up to 2 pi for an ``a`` just below an odd
+    multiple of pi, so a result of +pi is mapped to -pi. Non-finite angles give nan.
+    ``wrap_angle_float`` is the same operations on one Python float (bit-for-bit equal).
+    """
     a = np.asarray(a, dtype=float)
-    w = np.mod(a + np.pi, 2.0 * np.pi) - np.pi
-    return np.where(w == -np.pi, np.pi, w)
+    w = np.mod(a + np.pi, _TWO_PI) - np.pi
+    return np.where(w == np.pi, -np.pi, w)
+
+
+def wrap_angle_float(a: float) -> float:
+    """``wrap_angle`` of one float (rad), to [-pi, pi), without numpy: for the scalar hot paths
+    (estimator, control law, link decoding). Non-finite angles give nan."""
+    w = (a + math.pi) % _TWO_PI - math.pi
+    return -math.pi if w == math.pi else w
 
 
 def body_to_ned(psi: ArrayLike, nu: ArrayLike) -> Array:
@@ -100,7 +116,8 @@ class VehicleModel:
     @property
     def inertia(self) -> Array:
         """Diagonal of M: [m11, m22, m33] (kg, kg, kg m^2)."""
-        return np.array([self.mass, self.mass, self.inertia_z]) + np.array(self.added_mass)
+        m: Array = np.array([self.mass, self.mass, self.inertia_z]) + np.array(self.added_mass)
+        return m
 
     @property
     def mass_matrix(self) -> Array:
@@ -119,8 +136,8 @@ class VehicleModel:
     def damping_vector(self, nu: ArrayLike) -> Array:
         """D(nu) nu (N, N, N m), shape (..., 3)."""
         nu = np.asarray(nu, dtype=float)
-        dl = np.asarray(self.linear_damping)
-        dq = np.asarray(self.quadratic_damping)
+        dl: Array = np.asarray(self.linear_damping)
+        dq: Array = np.asarray(self.quadratic_damping)
         return (dl + dq * np.abs(nu)) * nu
 
     def coriolis_matrix(self, nu: ArrayLike) -> Array:
@@ -139,7 +156,7 @@ class VehicleModel:
     def damping_matrix(self, nu: ArrayLike) -> Array:
         """D(nu), shape (..., 3, 3), for the body FRD velocity nu (m/s, m/s, rad/s)."""
         nu = np.asarray(nu, dtype=float)
-        d = np.asarray(self.linear_damping) + np.asarray(self.quadratic_damping) * np.abs(nu)
+        d: Array = np.asarray(self.linear_damping) + np.asarray(self.quadratic_damping) * np.abs(nu)
         return d[..., :, None] * np.eye(3)
 
     def hydrodynamic_force(self, nu: ArrayLike) -> Array:

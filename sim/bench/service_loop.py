@@ -56,6 +56,7 @@ from autopilot.link.decode import decode_measurements
 from autopilot.service.config import load_service_config
 from autopilot.service.wiring import build_autopilot
 from autopilot.telemetry.schema import StateSample, encode_state
+from autopilot.vehicle.model import wrap_angle_float
 from sim.bench import Case
 from sim.processes import stop_popen
 
@@ -86,7 +87,7 @@ class _Cycle:
         """One cycle's inbound traffic: ATTITUDE every cycle, LOCAL_POSITION_NED every second one."""
         ms = round(t * 1000.0)
         psi = 0.1 * t
-        heading = math.remainder(psi, 2 * math.pi)
+        heading = wrap_angle_float(psi)
         msgs = [mavlink2.MAVLink_attitude_message(ms, 0.0, 0.0, heading, 0.0, 0.0, 0.1)]
         if self.k % 2 == 0:
             msgs.append(mavlink2.MAVLink_local_position_ned_message(
