@@ -26,13 +26,16 @@ configures) is not flown twice: it is that paper run's log, under its claim-run 
 
 A RUN is ``<path>/<LAW>``, a law alone (``BB+BSMC``: the straight and the circle) or a path alone
 (``circle``: every law on it). Output: a Markdown table of the metrics (``sim/metrics.py``) on
-stdout, then the paper's claims each with the measured verdict; ``--json`` writes
-``{"runs": {name: metrics}, "config": {...}}``; ``--plots`` writes PNGs matching the figures
-(``sim/plots.py``). A plain-text progress bar goes to stderr. Exit 2 on a bad argument.
+stdout, then the paper's claims each with the measured verdict (the claims over seeds last);
+``--json`` writes ``{"runs": {name: metrics}, "config": {...}, "claim_runs": {name: metrics}}``;
+``--plots`` writes PNGs matching the figures (``sim/plots.py``, the paper's runs). A plain-text
+progress bar goes to stderr. Exit 2 on a bad argument.
 
-All runs advance in lock step (``sim.runner.run_many``): the noiseless runs of one law as one
-batched controller (one vehicle per path, since the laws take a leading vehicle axis), every
-plant in one RK4 call. The noisy runs use the same seed, so all four see the same noise draws.
+The runs of a process advance in lock step (``sim.runner.run_many``): the noiseless runs of one
+law (and V_c_dot source) as one batched controller (one vehicle per path, since the laws take a
+leading vehicle axis), every plant in one RK4 call. ``--jobs`` (default: one per CPU) shares the
+runs out over worker processes; the numbers are the same either way. The paper's noisy runs use
+the same seed, so all four see the same noise draws.
 """
 
 from __future__ import annotations
@@ -44,6 +47,7 @@ import functools
 import io
 import json
 import logging
+import os
 import sys
 import time
 from collections.abc import Callable, Mapping, Sequence
@@ -930,9 +934,19 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--gains", help="controller gains YAML (default config/controller.yaml)")
     parser.add_argument("--json", type=Path, help="write the metrics and config as JSON here")
     parser.add_argument("--plots", type=Path, help="write the PNG figures into this directory")
-    parser.add_argument("--jobs", type=int, default=1,
-                        help="worker processes to share the runs over (default 1: one process)")
+    parser.add_argument("--jobs", type=int, default=None,
+                        help="worker processes to share the runs over (default: one per available CPU, "
+                             "at most 8; 1 = all in this process)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
+
+
+def default_jobs() -> int:
+    """The CLI's default ``--jobs``: the CPUs this process may run on, at most 8."""
+    try:
+        cpus = len(os.sched_getaffinity(0))
+    except AttributeError:  # not on every platform
+        cpus = os.cpu_count() or 1
+    return max(1, min(8, cpus))
 
 
 def run(args: argparse.Namespace) -> int:
@@ -945,7 +959,7 @@ def run(args: argparse.Namespace) -> int:
         specs = select_runs(args.runs)
         config.validate()
         result = run_study(specs, config, io.StringIO() if args.no_progress else sys.stderr,
-                           jobs=args.jobs)
+                           jobs=default_jobs() if args.jobs is None else args.jobs)
     except (StudyError, ConfigError) as exc:
         print(f"compare: {exc}", file=sys.stderr)
         return 2

@@ -98,7 +98,8 @@ def test_a_nan_state_is_a_failsafe_with_neutral_output_and_recovers() -> None:
     core.observe_state(Estimate(eta=np.array([np.nan, 0.0, 0.0]), nu=np.zeros(3), t=DT))
     r = core.step(DT, DT)
     assert r.command is None and r.command_error is not None
-    assert np.all(np.isfinite(r.setpoint.achieved_tau)) and np.array_equal(r.setpoint.achieved_tau, np.zeros(3))
+    assert np.all(np.isfinite(r.setpoint.achieved_tau))
+    assert np.array_equal(r.setpoint.achieved_tau, np.zeros(3))
     r = core.step(2 * DT, DT)
     assert r.mode is Mode.FAILSAFE and FailsafeCause.OUTPUT_NOT_FINITE in r.causes
     core.observe_state(at_rest(3 * DT))
@@ -159,8 +160,9 @@ def test_the_achieved_wrench_is_what_the_message_makes_arduSub_produce() -> None
     # recompute ArduSub's wrench from the integers on the wire
     stage = core.output.stage
     from autopilot.allocation.ardusub import MixerInputs
-    thrusts = stage._thrusts_from_inputs(MixerInputs(yaw=sticks[2] * stage.gain, forward=sticks[0] * stage.gain,
-                                                     lateral=sticks[1] * stage.gain))
+    g = stage.gain
+    thrusts = stage._thrusts_from_inputs(MixerInputs(yaw=sticks[2] * g, forward=sticks[0] * g,
+                                                     lateral=sticks[1] * g))
     assert np.allclose(stage._matrix @ thrusts, r.setpoint.achieved_tau, atol=1e-9)
 
 
@@ -201,7 +203,8 @@ def test_saturation_through_the_allocation_exercises_anti_windup() -> None:
     cos = np.dot(tau_cmd[k], frozen.tau[k]) / (np.linalg.norm(tau_cmd[k]) * np.linalg.norm(frozen.tau[k]))
     assert cos > 0.99
     # the conditional anti-windup then freezes the integral where the "off" one winds up
-    assert np.max(np.abs(frozen.internals["integral"][:300])) < np.max(np.abs(free.internals["integral"][:300]))
+    wound = np.max(np.abs(free.internals["integral"][:300]))
+    assert np.max(np.abs(frozen.internals["integral"][:300])) < wound
     increments = np.diff(frozen.internals["integral"], axis=0)
     assert np.any(saturated[:-1, None] & (increments == 0.0))
     assert np.all(np.isfinite(frozen.tau))

@@ -70,7 +70,7 @@ def test_heading_innovation_across_pi_is_wrapped(estimate: float, measured: floa
     assert abs(y[0]) < 0.03
     kf.update(K.HEADING, np.array([measured]), R)
     psi = kf.x[2]
-    assert -np.pi < psi <= np.pi
+    assert -np.pi <= psi < np.pi
     expected = wrap_angle(estimate + 0.5 * wrap_angle(measured - estimate))  # equal variances: midway
     assert abs(wrap_angle(psi - expected)) < 1e-9
 
@@ -210,7 +210,7 @@ def test_kf_matches_filterpy_predict_and_update_on_a_random_run() -> None:
             ref.update(kind, z, R)
         np.testing.assert_allclose(kf.x, ref.f.x[:, 0], rtol=1e-9, atol=1e-12)
         np.testing.assert_allclose(kf.P, ref.f.P, rtol=1e-9, atol=1e-15)
-        assert -np.pi < kf.x[2] <= np.pi
+        assert -np.pi <= kf.x[2] < np.pi
     assert isinstance(kf._f, KalmanFilter)  # the state lives in filterpy's filter
     np.testing.assert_array_equal(kf._f.x[:, 0], kf.x)
 

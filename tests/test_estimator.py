@@ -261,7 +261,7 @@ def test_heading_crossing_pi_has_no_2pi_innovation() -> None:
         assert est.add(Measurement.of(K.HEADING, t, float(z))) is Outcome.ACCEPTED
         est.add(Measurement.of(K.YAW_RATE, t, r + rng.normal(0.0, np.sqrt(1e-3))))
         psi = est.estimate_at(t).eta[2]
-        assert -np.pi < psi <= np.pi
+        assert -np.pi <= psi < np.pi
         assert abs(wrap_angle(psi - truth)) < 0.02
         assert abs(wrap_angle(psi - previous)) < 0.1  # continuous on the circle
         previous = psi

@@ -10,9 +10,9 @@ import pytest
 from autopilot.allocation import load_allocator
 from autopilot.cli import main
 from autopilot.config import ConfigError
-from autopilot.guidance import paper_circle
 from autopilot.core.mission import Mission
 from autopilot.core.output import ManualControlOutput
+from autopilot.guidance import paper_circle
 from autopilot.service.config import load_service_config
 from autopilot.service.vehicle_clock import VehicleClock
 from sim.noise import NoiseModel

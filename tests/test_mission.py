@@ -8,10 +8,10 @@ import math
 import numpy as np
 import pytest
 
+from autopilot.core.mission import Mission
 from autopilot.guidance import load_path
 from autopilot.guidance.paths import Circle, StraightLine
 from autopilot.guidance.waypoints import WaypointPath
-from autopilot.core.mission import Mission
 
 
 def paper_circle() -> Circle:

@@ -110,7 +110,7 @@ def test_sensor_noise_is_seeded_and_has_the_papers_variance() -> None:
     samples = np.array([noise.sample(k) for k in range(4000)])
     np.testing.assert_allclose(samples.var(axis=0), PAPER_SENSOR_NOISE_VARIANCE, rtol=0.1)
     eta, _nu = noise.measure([0.0, 0.0, math.pi], [0.0, 0.0, 0.0], 5)
-    assert -math.pi < eta[2] <= math.pi
+    assert -math.pi <= eta[2] < math.pi
     assert np.all(SensorNoise().sample(3) == 0)
 
 

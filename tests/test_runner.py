@@ -172,7 +172,7 @@ def test_noise_variances_are_the_papers_and_measurements_ten_times_larger() -> N
 def test_measured_heading_is_wrapped_and_split_into_the_four_sensors() -> None:
     z = measured_state(np.array([0.0, 0.0, 3.14159, 0.0, 0.0, 0.0]), NoiseModel(measurement_factor=1e6),
                        make_rng(2))
-    assert -np.pi < z[2] <= np.pi
+    assert -np.pi <= z[2] < np.pi
     ms = sensor_measurements(z, 1.5, PAPER_NOISE)
     assert [m.kind.value for m in ms] == ["position", "heading", "body_velocity", "yaw_rate"]
     assert all(m.t == 1.5 for m in ms)

@@ -200,8 +200,8 @@ class Allocator:
         k = len(self.axes)
         self._B6 = B6
         self._B = B
-        self._Bc = B[:k]
-        self._Pc = np.ascontiguousarray(P[:, :k])
+        self._Bc: Array = B[:k]
+        self._Pc: Array = np.ascontiguousarray(P[:, :k])
         self._lo = layout.lower
         self._hi = layout.upper
         self._lo_tol = self._lo - _FEAS_TOL
@@ -222,12 +222,14 @@ class Allocator:
     @property
     def allocation_matrix(self) -> Array:
         """B (k, n) for the controlled axes (a copy), body FRD."""
-        return self._Bc.copy()
+        B: Array = self._Bc.copy()
+        return B
 
     @property
     def pseudo_inverse(self) -> Array:
         """The weighted pseudo-inverse (n, k) for the controlled axes (a copy)."""
-        return self._Pc.copy()
+        P: Array = self._Pc.copy()
+        return P
 
     def allocate(self, tau: ArrayLike) -> AllocationResult:
         """Thruster setpoints for the body FRD wrench ``tau`` on :attr:`axes` (N, N m).

@@ -30,6 +30,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -106,12 +107,14 @@ class ThrusterLayout:
     @property
     def lower(self) -> Array:
         """Per-thruster lower thrust limit (N, <= 0), shape (n,)."""
-        return np.array([-t.max_reverse for t in self.thrusters])
+        lower: Array = np.array([-t.max_reverse for t in self.thrusters])
+        return lower
 
     @property
     def motor_directions(self) -> Array:
         """ArduSub-like MOT_n_DIRECTION per thruster (+1 / -1), shape (n,)."""
-        return self._directions.copy()
+        dirs: Array = self._directions.copy()
+        return dirs
 
     def wrench_matrix(self) -> Array:
         """B (6, n): body FRD wrench [X, Y, Z, K, M, N] per newton on each thruster."""
@@ -236,7 +239,7 @@ def thruster_from_section(sec: Section, index: int) -> Thruster:
     return Thruster(name, position, direction, max_forward, max_reverse, curve, motor, motor_direction)
 
 
-def layout_from_mapping(data: dict, source: str) -> ThrusterLayout:
+def layout_from_mapping(data: dict[str, Any], source: str) -> ThrusterLayout:
     """The ``thrusters`` and ``frame`` sections of a vehicle file (other sections are ignored:
     they belong to the vehicle model). Duplicate names, motor numbers or positions are errors."""
     root = Section({k: data[k] for k in ("thrusters", "frame", "name") if k in data}, source)

@@ -22,7 +22,8 @@ def shunting_rate(L: ArrayLike, e: ArrayLike, A: ArrayLike, B: ArrayLike, D: Arr
     e = np.asarray(e, dtype=float)
     f = np.maximum(e, 0.0)
     g = np.maximum(-e, 0.0)
-    return -np.asarray(A) * L + (np.asarray(B) - L) * f - (np.asarray(D) + L) * g
+    rate: Array = -np.asarray(A) * L + (np.asarray(B) - L) * f - (np.asarray(D) + L) * g
+    return rate
 
 
 def shunting_equilibrium(e: ArrayLike, A: ArrayLike, B: ArrayLike, D: ArrayLike) -> Array:
@@ -30,7 +31,8 @@ def shunting_equilibrium(e: ArrayLike, A: ArrayLike, B: ArrayLike, D: ArrayLike)
     e = np.asarray(e, dtype=float)
     f = np.maximum(e, 0.0)
     g = np.maximum(-e, 0.0)
-    return (np.asarray(B) * f - np.asarray(D) * g) / (np.asarray(A) + f + g)
+    L_star: Array = (np.asarray(B) * f - np.asarray(D) * g) / (np.asarray(A) + f + g)
+    return L_star
 
 
 def shunting_step(L: ArrayLike, e: ArrayLike, A: ArrayLike, B: ArrayLike, D: ArrayLike,
@@ -50,4 +52,5 @@ def shunting_step(L: ArrayLike, e: ArrayLike, A: ArrayLike, B: ArrayLike, D: Arr
     a = A + f + g
     L_star = (B * f - D * g) / a
     out = L_star + (L - L_star) * np.exp(-a * h)
-    return np.clip(out, -D, B)
+    clipped: Array = np.clip(out, -D, B)
+    return clipped

@@ -215,12 +215,14 @@ class LinearMeasurementFilter:
     @property
     def x(self) -> np.ndarray:
         """The estimate (3,), a copy."""
-        return self._f.x[:, 0].copy()
+        x: np.ndarray = self._f.x[:, 0].copy()
+        return x
 
     @property
     def P(self) -> np.ndarray:
         """The covariance (3, 3), a copy."""
-        return self._f.P.copy()
+        P: np.ndarray = self._f.P.copy()
+        return P
 
     def innovation_floats(self, kind: MeasurementKind, z: Vector, R: Rows) -> tuple[Vector, Rows]:
         """(y = z - H x, S = H P H^T + R) of a measurement of ``kind``."""

@@ -25,7 +25,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -33,6 +33,7 @@ from numpy.typing import ArrayLike, NDArray
 from autopilot.config import ConfigError, Section, config_file, config_names, load_yaml
 
 Array = NDArray[np.float64]
+Vec3 = tuple[float, float, float]
 
 
 _TWO_PI = 2.0 * math.pi
@@ -138,7 +139,8 @@ class VehicleModel:
         nu = np.asarray(nu, dtype=float)
         dl: Array = np.asarray(self.linear_damping)
         dq: Array = np.asarray(self.quadratic_damping)
-        return (dl + dq * np.abs(nu)) * nu
+        out: Array = (dl + dq * np.abs(nu)) * nu
+        return out
 
     def coriolis_matrix(self, nu: ArrayLike) -> Array:
         """C(nu), shape (..., 3, 3), for the body FRD velocity nu (m/s, m/s, rad/s)."""
@@ -251,9 +253,12 @@ def vehicle_from_mapping(data: dict[str, Any], source: str) -> VehicleModel:
         name=str(root.take_raw("name", Path(source).stem)),
         mass=hydro.take_float("mass", positive=True),
         inertia_z=hydro.take_float("inertia_z", positive=True),
-        added_mass=hydro.take_vector("added_mass", (0.0, 0.0, 0.0), length=3, nonnegative=True),
-        linear_damping=hydro.take_vector("linear_damping", length=3, nonnegative=True),
-        quadratic_damping=hydro.take_vector("quadratic_damping", length=3, nonnegative=True),
+        # take_vector checked length=3; the casts only narrow tuple[float, ...] for the checker
+        added_mass=cast(Vec3, hydro.take_vector("added_mass", (0.0, 0.0, 0.0), length=3,
+                                                nonnegative=True)),
+        linear_damping=cast(Vec3, hydro.take_vector("linear_damping", length=3, nonnegative=True)),
+        quadratic_damping=cast(Vec3, hydro.take_vector("quadratic_damping", length=3,
+                                                       nonnegative=True)),
         coupled=hydro.take_bool("coupled", True),
         source=str(hydro.take_raw("source", "")),
     )
