@@ -41,8 +41,9 @@ controller's yaw in stabilised modes) is the link layer's business.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
-from dataclasses import dataclass
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from typing import cast
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -82,7 +83,8 @@ def calc_thrust_to_pwm(outputs: ArrayLike) -> NDArray[np.int64]:
     ``1500 + 400 * output`` within 1100..1900 (the facts in :mod:`autopilot.ardusub.rc`)."""
     o = np.asarray(outputs, dtype=float)
     pwm = np.rint(PWM_NEUTRAL + PWM_PER_UNIT * np.where(np.isfinite(o), o, 0.0))
-    return np.clip(pwm, PWM_MIN, PWM_MAX).astype(np.int64)
+    clipped: NDArray[np.int64] = np.clip(pwm, PWM_MIN, PWM_MAX).astype(np.int64)
+    return clipped
 
 
 @dataclass(frozen=True)
@@ -136,6 +138,11 @@ class ArduSubMixer:
     frame: str
     motor_directions: tuple[int, ...] | None = None
     forward_vertical_coupling: float = 1.0
+    # Derived in __post_init__ (not constructor arguments).
+    _factors: Array = field(init=False, repr=False, compare=False)
+    _dirs: Array = field(init=False, repr=False, compare=False)
+    _mix: Callable[[float, float, float, float, float, float], Array] = field(
+        init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         if self.frame not in FRAME_FACTORS:
@@ -171,7 +178,7 @@ class ArduSubMixer:
         if cols not in cache:
             Fs = self._factors[:, list(cols)]
             rows = np.any(Fs != 0.0, axis=1)
-            cache[cols] = (np.linalg.pinv(Fs[rows]), rows)
+            cache[cols] = (cast(Array, np.linalg.pinv(Fs[rows])), rows)  # float64 in, float64 out
         return cache[cols]
 
     def _directions(self) -> Array:
