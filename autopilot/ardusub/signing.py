@@ -70,7 +70,7 @@ def check_signature(mav: mavlink2.MAVLink, msgbuf: bytearray, src_system: int,
     return True
 
 
-class SafeSigningMAVLink(mavlink2.MAVLink):
+class SafeSigningMAVLink(mavlink2.MAVLink):  # type: ignore[misc]  # pymavlink is untyped (Any)
     """pymavlink's MAVLink (ardupilotmega dialect, MAVLink 2) with :func:`check_signature`."""
 
     def check_signature(self, msgbuf: bytearray, srcSystem: int, srcComponent: int) -> bool:

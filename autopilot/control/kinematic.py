@@ -53,7 +53,8 @@ VC_DOT_SOURCES = ("analytic", "filtered")
 
 
 def _parts_single(a: Array) -> list[float]:
-    return a.tolist()
+    parts: list[float] = a.tolist()
+    return parts
 
 
 def _parts_batch(a: Array) -> tuple[Array, Array, Array]:
@@ -66,6 +67,14 @@ def _vec_single(a: float, b: float, c: float) -> Array:
 
 def _vec_batch(a: Array, b: Array, c: Array) -> Array:
     return np.stack(np.broadcast_arrays(a, b, c), axis=-1)
+
+
+# (cos, sin, wrap, parts, vec) for one vehicle (floats, math) and for a batch (numpy). To the
+# checker the components are Any (float or array) and the vectors arrays: one formula, both kinds.
+_Ops = tuple[Callable[[Any], Any], Callable[[Any], Any], Callable[[Any], Any],
+             Callable[[Array], Any], Callable[..., Array]]
+_SINGLE_OPS: _Ops = (math.cos, math.sin, wrap_angle_float, _parts_single, _vec_single)
+_BATCH_OPS: _Ops = (np.cos, np.sin, wrap_angle, _parts_batch, _vec_batch)
 
 
 @dataclass(frozen=True)
@@ -158,9 +167,7 @@ class Backstepping:
         single = eta.ndim == eta_r.ndim == nu.ndim == eta_r_dot.ndim == eta_r_ddot.ndim == 1
         # One vehicle: Python floats and math are ~10x cheaper than 0-d numpy arrays; a batch
         # uses numpy. The formulas below are written once and work on both.
-        cos, sin, wrap, parts, vec = \
-            (math.cos, math.sin, wrap_angle_float, _parts_single, _vec_single) if single else \
-            (np.cos, np.sin, wrap_angle, _parts_batch, _vec_batch)
+        cos, sin, wrap, parts, vec = _SINGLE_OPS if single else _BATCH_OPS
         x, y, psi = parts(eta)
         x_r, y_r, psi_r = parts(eta_r)
         e_psi = wrap(psi_r - psi)

@@ -140,13 +140,13 @@ class FloatModel:
             f0, f1, f2 = _rk4_sum((1.0, 1.0, 1.0), w, d1, d2, d3, d4)
             return nu_next, ((f0, 0.0, 0.0), (0.0, f1, 0.0), (0.0, 0.0, f2))
         jac = self.jacobian
-        d1 = jac(nu)
-        d2 = _stage(jac(n2), half, d1)
-        d3 = _stage(jac(n3), half, d2)
-        d4 = _stage(jac(n4), h, d3)
-        F = (_rk4_sum((1.0, 0.0, 0.0), w, d1[0], d2[0], d3[0], d4[0]),
-             _rk4_sum((0.0, 1.0, 0.0), w, d1[1], d2[1], d3[1], d4[1]),
-             _rk4_sum((0.0, 0.0, 1.0), w, d1[2], d2[2], d3[2], d4[2]))
+        D1 = jac(nu)
+        D2 = _stage(jac(n2), half, D1)
+        D3 = _stage(jac(n3), half, D2)
+        D4 = _stage(jac(n4), h, D3)
+        F = (_rk4_sum((1.0, 0.0, 0.0), w, D1[0], D2[0], D3[0], D4[0]),
+             _rk4_sum((0.0, 1.0, 0.0), w, D1[1], D2[1], D3[1], D4[1]),
+             _rk4_sum((0.0, 0.0, 1.0), w, D1[2], D2[2], D3[2], D4[2]))
         return nu_next, F
 
     def _rk4_points(self, nu: Vector, tau: Vector, h: float) -> tuple[Vector, Vector, Vector, Vector]:

@@ -523,10 +523,10 @@ class StateEstimator:
         t0 = max(t_p, t_h)
         vel_var = np.asarray(self.config.initial_velocity_variance)
         # The older fix has aged by (t0 - its time) at an unknown speed: widen its variance.
-        var_p = np.asarray(var_p) + vel_var[:2] * (t0 - t_p) ** 2
-        var_h = np.asarray(var_h) + vel_var[2:] * (t0 - t_h) ** 2
+        aged_p = np.asarray(var_p) + vel_var[:2] * (t0 - t_p) ** 2
+        aged_h = np.asarray(var_h) + vel_var[2:] * (t0 - t_h) ** 2
         self.initialize(np.concatenate([pos, head]), np.zeros(3), t0,
-                        pose_variance=np.concatenate([var_p, var_h]), velocity_variance=vel_var)
+                        pose_variance=np.concatenate([aged_p, aged_h]), velocity_variance=vel_var)
         log.info("estimator: initialised at t=%.3f from a position and a heading fix", t0)
         return Outcome.INITIALISED
 
