@@ -22,6 +22,7 @@ import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -29,20 +30,23 @@ from autopilot.vehicle.model import wrap_angle
 from sim.metrics import compute_metrics
 from sim.processes import Process, free_tcp_port, start_service, start_sitl
 
+if TYPE_CHECKING:
+    from autopilot.telemetry.view import TelemetrySubscriber
+
 PATHS = {"circle": "paper_circle", "straight": "paper_straight"}
 
 
 @dataclass
 class PathResult:
     path: str
-    metrics: dict[str, object]
+    metrics: dict[str, list[float] | float]
     estimate_rmse: float
     state_samples: int
     state_rate_hz: float
     seq_increasing: bool
-    status: dict[str, object]
+    status: dict[str, Any]
     series: dict[str, np.ndarray]
-    offline: dict[str, object]
+    offline: dict[str, list[float] | float]
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -66,19 +70,21 @@ def _read_csv(path: Path) -> dict[str, np.ndarray]:
     return {name: data[:, i] for i, name in enumerate(header)}
 
 
-def _collect(sub: object, until_t: float | None, wall_deadline: float, service: Process
-             ) -> tuple[list[object], list[object], float | None]:
+def _collect(sub: TelemetrySubscriber, until_t: float | None, wall_deadline: float, service: Process
+             ) -> tuple[list[Any], list[Any], float | None]:
     """Drain telemetry until the vehicle time passes ``until_t`` s after the first engaged state."""
     import queue
 
-    states, statuses = [], []
+    # StateSample / StatusSample records, told apart by their key (so Any to the checker).
+    states: list[Any] = []
+    statuses: list[Any] = []
     t_engaged: float | None = None
     while time.monotonic() < wall_deadline and service.alive():
         try:
-            item = sub.records.get(timeout=0.5)  # type: ignore[attr-defined]
+            item = sub.records.get(timeout=0.5)
         except queue.Empty:
             continue
-        rec = item.record
+        rec: Any = item.record
         if item.key.endswith("/state"):
             states.append(rec)
             if t_engaged is None and np.any(np.asarray(rec.tau) != 0.0):
@@ -128,7 +134,7 @@ def fly(path: str, args: argparse.Namespace, out: Path) -> PathResult:
 
 
 def analyse(path: str, args: argparse.Namespace, run_dir: Path, truth_path: Path,
-            states: list[object], statuses: list[object]) -> PathResult:
+            states: list[Any], statuses: list[Any]) -> PathResult:
     cycles_files = sorted((run_dir / "rec").glob("*/cycles.csv"))
     if not cycles_files:
         raise RuntimeError(f"{run_dir}: the service wrote no cycle log")
@@ -171,7 +177,7 @@ def analyse(path: str, args: argparse.Namespace, run_dir: Path, truth_path: Path
                       series, offline_reference(path, args))
 
 
-def offline_reference(path: str, args: argparse.Namespace) -> dict[str, object]:
+def offline_reference(path: str, args: argparse.Namespace) -> dict[str, list[float] | float]:
     """The study's metrics of the core the service flies, flown offline on the same path: the
     service's configuration with the demo's overrides, its measurement schedule, its output."""
     from autopilot.service.config import load_service_config
@@ -269,7 +275,7 @@ def run(args: argparse.Namespace) -> int:
                        "state_samples": r.state_samples, "status": r.status,
                        "offline_reference": r.offline} for r in results}
     (out / "demo.json").write_text(json.dumps(report, indent=2))
-    ok = all(r.metrics["pos_rmse_after_settle"] < args.bound for r in results)  # type: ignore[operator]
+    ok = all(r.metrics["pos_rmse_after_settle"] < args.bound for r in results)
     print(f"\nplots: {', '.join(str(f) for f in files)}; report: {out / 'demo.json'}")
     print(f"tracking {'holds' if ok else 'FAILED'}: every path's RMSE after {args.settle:g} s "
           f"{'<' if ok else 'not <'} {args.bound:g} m")

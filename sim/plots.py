@@ -41,10 +41,10 @@ def _figures() -> list[tuple[str, str, str, Sequence[tuple[str, str]]]]:
                     "torque", [(f"{path}/BB+SMC", "tab:cyan"), (f"{path}/BB+BSMC", "tab:red")]))
         out.append((f"fig{sat:02d}_{path}_torque_SAT_vs_BSMC", f"Fig. {sat}: torque commands, {path}",
                     "torque", [(f"{path}/BB+SAT", "tab:blue"), (f"{path}/BB+BSMC", "tab:red")]))
-    for scenario, (vel, tq), how in (("circle-noisy", ("fig12", "fig12b"), "estimated state"),
-                                     ("circle-noisy-raw", ("fig12c", "fig12d"), "raw measurements")):
+    for scenario, (vel_stem, tq), how in (("circle-noisy", ("fig12", "fig12b"), "estimated state"),
+                                          ("circle-noisy-raw", ("fig12c", "fig12d"), "raw measurements")):
         pair = [(f"{scenario}/CB+SAT", "tab:green"), (f"{scenario}/BB+BSMC", "tab:red")]
-        out.append((f"{vel}_{scenario}_velocity", f"Fig. 12: velocity commands under noise ({how})",
+        out.append((f"{vel_stem}_{scenario}_velocity", f"Fig. 12: velocity commands under noise ({how})",
                     "velocity", pair))
         out.append((f"{tq}_{scenario}_torque", f"torque commands under noise ({how})", "torque", pair))
     return out

@@ -193,7 +193,7 @@ def run_many(model: VehicleModel, setups: Sequence[RunSetup], duration: float, d
     n = round(duration / dt) + 1
     samplers: dict[tuple[int, int | None], _SharedSample] = {}
     loops = [_Loop(s, n, samplers) for s in setups]
-    t_log = np.arange(n) * dt
+    t_log = np.arange(n, dtype=np.float64) * dt  # the same values as int arange * dt, typed float64
     every = max(1, n // 100)
     for k in range(n):
         t = float(t_log[k])

@@ -304,11 +304,19 @@ def test_subset_writes_only_its_figures(tmp_path: Path) -> None:
                                                               "fig11_circle_torque_SAT_vs_BSMC.png"]
 
 
-# --- the full 60 s study: the paper's claims, measured (one claim seed, two processes) -------------
+# --- the full 60 s study: the paper's claims, measured -----------------------------------------------
 
 @pytest.fixture(scope="module")
 def study() -> StudyResult:
-    return run_study(all_runs(), StudyConfig(claim_seeds=1), io.StringIO(), jobs=2)
+    return run_study(all_runs(), StudyConfig(), io.StringIO(), jobs=2)   # same numbers as jobs=1
+
+
+@pytest.fixture(scope="module")
+def claims_study() -> StudyResult:
+    """The claim runs of seed 0 alone, 15 s (long enough for SAT's chattering to set in, about 12 s
+    on BB+SAT), with the paper's noisy circle (whose twins among the claim runs are not flown)."""
+    return run_study(select_runs(["circle-noisy"]), StudyConfig(duration=15.0, settle=7.5, claim_seeds=1),
+                     io.StringIO(), jobs=2)
 
 
 def axis_metric(study: StudyResult, name: str, key: str) -> np.ndarray:
@@ -365,7 +373,9 @@ def claim_yaw_tv(study: StudyResult, law: str, src: str, seed: int = 0) -> float
 
 
 @pytest.mark.slow
-def test_under_noise_the_kinematic_law_not_bsmc_sets_the_yaw_moment_variation(study: StudyResult) -> None:
+def test_under_noise_the_kinematic_law_not_bsmc_sets_the_yaw_moment_variation(
+        claims_study: StudyResult) -> None:
+    study = claims_study
     # With the analytic V_c_dot, BB (either dynamic law) varies its yaw moment several times more than
     # CB (either): CB's analytic r_c_dot cancels the inner loop's feed-forward of the yaw-rate estimate.
     tv = {(law, src): claim_yaw_tv(study, law, src) for law in CLAIM_NOISY_LAWS for src in VC_DOT_SOURCES}
@@ -386,12 +396,28 @@ def test_under_noise_the_kinematic_law_not_bsmc_sets_the_yaw_moment_variation(st
 @pytest.mark.slow
 @pytest.mark.parametrize("path", ["straight", "circle"])
 def test_sat_chatters_in_yaw_only_with_a_filtered_vc_dot_and_on_every_axis_with_the_analytic(
-        study: StudyResult, path: str) -> None:
-    assert study.claim_runs is not None
-    filtered = np.asarray(study.claim_runs.metrics[f"{path}/BB+SAT/vc_dot=filtered"].tau_reversals_per_s)
-    analytic = axis_metric(study, f"{path}/BB+SAT", "tau_reversals_per_s")
+        claims_study: StudyResult, path: str) -> None:
+    runs = claims_study.claim_runs
+    assert runs is not None
+    filtered = np.asarray(runs.metrics[f"{path}/BB+SAT/vc_dot=filtered"].tau_reversals_per_s)
+    analytic = np.asarray(runs.metrics[f"{path}/BB+SAT/vc_dot=analytic"].tau_reversals_per_s)
     assert filtered[2] > 10.0 and np.all(filtered[:2] < 1.0)
     assert np.all(analytic > 10.0)
+    claims = {c.text: c for c in seed_claims(runs, claims_study.config.settle)}
+    assert find(claims, "filtered V_c_dot SAT chatters in yaw only").verdict == "yes"
+    assert find(claims, "analytic V_c_dot SAT's yaw chatter leaks into X and Y").verdict == "yes"
+
+
+@pytest.mark.slow
+def test_claim_runs_equal_to_paper_runs_are_those_runs(claims_study: StudyResult) -> None:
+    runs = claims_study.claim_runs
+    assert runs is not None and runs.seeds == (0,)
+    for law in NOISY_LAWS:
+        twin = runs.logs[f"circle-noisy/{law}/vc_dot=analytic/seed=0"]
+        assert twin is claims_study.logs[f"circle-noisy/{law}"]
+    assert len(runs.metrics) == len(runs.logs) == len(claim_runs(claims_study.config))
+    claims = evaluate_claims(claims_study.metrics, claims_study.logs, claims_study.config.settle, runs)
+    assert all(c.verdict != "not measured" for c in claims[-10:])
 
 
 @pytest.mark.slow
@@ -411,9 +437,6 @@ def test_claims_section_reports_the_measured_verdicts(study: StudyResult) -> Non
         assert claims[text].verdict == "yes", claims[text].line()
     over_seeds = {c.text for c in seed_claims(None)}      # without the claim runs: not measured
     assert all((c.verdict == "not measured") == (t in over_seeds) for t, c in claims.items())
-    claims = {c.text: c for c in evaluate_claims(study.metrics, study.logs, study.config.settle,
-                                                 study.claim_runs)}
-    assert all(c.verdict != "not measured" for c in claims.values())
     table = format_table(study.metrics)
     assert len(table.splitlines()) == 2 + 14
 

@@ -44,7 +44,7 @@ import socket
 import time
 from collections.abc import Callable, Collection
 from dataclasses import dataclass, field
-from typing import Any, Protocol
+from typing import Any, Protocol, TypeAlias
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
@@ -59,7 +59,7 @@ from autopilot.config import Section
 
 log = logging.getLogger(__name__)
 
-MAVLinkMessage = mavlink2.MAVLink_message
+MAVLinkMessage: TypeAlias = mavlink2.MAVLink_message  # pymavlink is untyped: Any to the checker
 MessageCallback = Callable[[MAVLinkMessage], None]
 
 _MARKERS = (mavlink2.PROTOCOL_MARKER_V2, mavlink2.PROTOCOL_MARKER_V1)

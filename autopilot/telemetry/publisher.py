@@ -257,7 +257,7 @@ class TelemetryPublisher:
             state_enc = JSON_ENCODING if self.settings.encoding == "json" else BINARY_STATE_ENCODING
             drop, block = zenoh.CongestionControl.DROP, zenoh.CongestionControl.BLOCK
             json_enc = zenoh.Encoding.APPLICATION_JSON
-            pubs = {
+            pubs: dict[str, Any] = {  # publishers, the queryable, the token, the subscriber
                 "state": session.declare_publisher(self.keys.state, encoding=zenoh.Encoding(state_enc),
                                                    congestion_control=drop),
                 "status": session.declare_publisher(self.keys.status, encoding=json_enc,

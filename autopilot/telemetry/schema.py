@@ -313,7 +313,9 @@ def _state_from_binary(payload: bytes) -> StateSample:
             raise SchemaError(f"{len(payload) - off} trailing bytes")
     except (struct.error, UnicodeDecodeError) as exc:
         raise SchemaError(f"truncated or corrupt binary state: {exc}") from exc
-    return StateSample(float(t), int(seq), *vec, thrust=arrays[0], output=arrays[1], internals=internals)
+    eta, nu, eta_ref, eta_ref_dot, error, v_c, tau = vec  # the 7 rows of _STATE_VECTORS
+    return StateSample(float(t), int(seq), eta, nu, eta_ref, eta_ref_dot, error, v_c, tau,
+                       thrust=arrays[0], output=arrays[1], internals=internals)
 
 
 def _load_json(payload: bytes, kind: str) -> dict[str, Any]:
@@ -352,12 +354,13 @@ def decode_state(payload: bytes | bytearray | memoryview) -> StateSample:
     if data[:4] == MAGIC:
         return _state_from_binary(data)
     obj = _load_json(data, "state")
-    vectors = [_from_json_list(obj.get(name), name) for name in _STATE_VECTORS]
+    eta, nu, eta_ref, eta_ref_dot, error, v_c, tau = (_from_json_list(obj.get(name), name)
+                                                      for name in _STATE_VECTORS)
     internals = obj.get("internals", {})
     if not isinstance(internals, dict):
         raise SchemaError("state.internals: expected an object")
     return StateSample(
-        _number(obj, "t"), _int(obj, "seq"), *vectors,
+        _number(obj, "t"), _int(obj, "seq"), eta, nu, eta_ref, eta_ref_dot, error, v_c, tau,
         thrust=_from_json_list(obj.get("thrust", []), "thrust", None),
         output=_from_json_list(obj.get("output", []), "output", None),
         internals={str(k): _from_json_list(v, f"internals.{k}") for k, v in internals.items()})

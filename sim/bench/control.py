@@ -30,8 +30,9 @@ def _stepper(n: int | None) -> Callable[[], object]:
         rng = np.random.default_rng(0)
         eta = eta + rng.normal(scale=0.5, size=(n, 3))
         nu = nu + rng.normal(scale=0.05, size=(n, 3))
-        ref = Reference(*(np.broadcast_to(a, (n, 3)).copy() for a in (ref.eta, ref.eta_dot,
-                                                                       ref.eta_ddot)), ref.t)
+        r_eta, r_dot, r_ddot = (np.broadcast_to(a, (n, 3)).copy() for a in (ref.eta, ref.eta_dot,
+                                                                             ref.eta_ddot))
+        ref = Reference(r_eta, r_dot, r_ddot, ref.t)
     estimate = Estimate(eta, nu, None, 1.0)
     controller.step(estimate, ref, DT)
 

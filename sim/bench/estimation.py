@@ -16,6 +16,7 @@ the coupled model the service flies by default.
 from __future__ import annotations
 
 from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 from filterpy.kalman import ExtendedKalmanFilter, KalmanFilter
@@ -45,7 +46,7 @@ def _estimator_step() -> Callable[[], object]:
 
     est = _steady("paper_uuv")
     nu = MOVING
-    truth = {"k": 0, "eta": np.zeros(3)}
+    truth: dict[str, Any] = {"k": 0, "eta": np.zeros(3)}
 
     def step() -> None:
         truth["k"] += 1

@@ -109,6 +109,7 @@ def measure_process_cpu_share(seconds: float = 4.0, speed: float = 1.0) -> dict[
                             stderr=subprocess.DEVNULL, text=True, cwd=ROOT)
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     try:
+        assert proc.stdout is not None  # stdout=PIPE
         ready, _, _ = select.select([proc.stdout], [], [], 30.0)
         line = proc.stdout.readline() if ready and proc.stdout else ""
         match = re.search(r"udp 127\.0\.0\.1:(\d+)", line)

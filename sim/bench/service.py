@@ -78,7 +78,7 @@ def _garbage_case():
     intruder = mavlink2.MAVLink_attitude_message(0, 0, 0, 0, 0, 0, 0).pack(mav)
     data = [bytes(rng.getrandbits(8) for _ in range(40)) for _ in range(50)] + [intruder] * 50
     ep = MavlinkEndpoint(LinkSettings("udpin:127.0.0.1:0", vehicle_sysid=1))
-    ep._warn = lambda *_a: None  # keep the rate-limited warning out of the timing
+    ep._warn = lambda *_a: None  # type: ignore[method-assign]  # keep the rate-limited warning out of the timing
     addr = ("127.0.0.1", 14550)
 
     def run() -> None:

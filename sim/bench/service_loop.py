@@ -385,6 +385,7 @@ def measure_demo_load(seconds: float = 10.0, settle: float = 4.0) -> DemoLoad:
                             cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
     service = None
     try:
+        assert sitl.stdout is not None  # stdout=PIPE
         ready, _, _ = select.select([sitl.stdout], [], [], 30.0)
         line = sitl.stdout.readline() if ready and sitl.stdout else ""
         port = int(line.rsplit(":", 1)[-1]) if "listening" in line else 0

@@ -107,7 +107,8 @@ class ParamTable(Mapping[str, float]):
     """An immutable parameter table: ``with_value`` returns a new table (or the refusal reason)."""
 
     specs: tuple[ParamSpec, ...]
-    values: Mapping[str, float] = field(default_factory=dict)
+    # Shadows Mapping.values() (so ``table.values()`` is not the Mapping method): kept as is.
+    values: Mapping[str, float] = field(default_factory=dict)  # type: ignore[assignment]
 
     @staticmethod
     def defaults(motor_count: int, frame_config: int) -> ParamTable:

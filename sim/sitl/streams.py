@@ -8,15 +8,19 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from typing import TYPE_CHECKING, Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+if TYPE_CHECKING:
+    from numpy.typing import NDArray
 
 STATE_MESSAGES = ("ATTITUDE", "LOCAL_POSITION_NED", "ODOMETRY")
 """The messages :func:`state_message` builds (the ones the service turns into measurements)."""
 
 
 def state_message(mav: mavlink.MAVLink, name: str, time_boot_ms: int, time_usec: int,
-                  eta: Sequence[float], nu: Sequence[float], depth: float,
+                  eta: Sequence[float] | NDArray[Any], nu: Sequence[float] | NDArray[Any], depth: float,
                   variance: Sequence[float] | None) -> mavlink.MAVLink_message:
     """One of ``STATE_MESSAGES`` for the (measured) state, stamped on the vehicle's clock.
 

@@ -31,6 +31,9 @@ from sim.plant import PlantState
 
 log = logging.getLogger(__name__)
 
+Floats = Sequence[float] | NDArray[Any]
+"""A row of numbers: a sequence or a numpy vector."""
+
 BASE_COLUMNS = ("t", "x", "y", "psi", "u", "v", "r", "depth", "current_n", "current_e")
 LOOPBACK_PREFIX = "tcp/127.0.0.1:"
 
@@ -40,7 +43,7 @@ def truth_columns(thruster_count: int) -> tuple[str, ...]:
             + tuple(f"pwm_{i}" for i in range(1, thruster_count + 1)))
 
 
-def truth_row(state: PlantState, pwm: Sequence[float], current_ned: Sequence[float]) -> list[float]:
+def truth_row(state: PlantState, pwm: Floats, current_ned: Floats) -> list[float]:
     """One row (see module doc) of the true state, the thrust and PWM, and the current."""
     return [state.t, *map(float, state.eta), *map(float, state.nu), state.depth,
             float(current_ned[0]), float(current_ned[1]), *map(float, state.thrust), *map(float, pwm)]
@@ -103,7 +106,7 @@ class TruthRecorder:
             self._csv = csv.writer(self._csv_file)
             self._csv.writerow(self.columns)
 
-    def record(self, state: PlantState, pwm: Sequence[float], current_ned: Sequence[float]) -> None:
+    def record(self, state: PlantState, pwm: Floats, current_ned: Floats) -> None:
         self._count += 1
         if (self._count - 1) % self.every:
             return
@@ -129,7 +132,8 @@ class TruthRecorder:
             self._csv = None
         elif self.path is not None:
             data = np.array(self._rows, dtype=float).reshape(-1, len(self.columns))
-            np.savez(self.path, **{c: data[:, i] for i, c in enumerate(self.columns)})
+            by_column: dict[str, Any] = {c: data[:, i] for i, c in enumerate(self.columns)}
+            np.savez(self.path, **by_column)
         if self.zenoh is not None:
             self.zenoh.close()
             self.zenoh = None
