@@ -5,7 +5,7 @@ VENV   ?= .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: demo test lint bench clean
+.PHONY: demo test check lint bench clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -18,11 +18,23 @@ demo: $(STAMP)
 
 test: $(STAMP)
 	$(BIN)/ruff check autopilot sim tests
+	$(BIN)/mypy
 	$(BIN)/python -m pytest; rc=$$?; \
+	if [ $$rc -eq 5 ]; then echo 'pytest collected no tests' >&2; exit 1; fi; exit $$rc
+
+# The fast inner loop (under a minute on 2 cores): lint, types, and the unit tests only. Left out:
+# the `integration` and `slow` markers, and the offline study's test files, whose module fixtures
+# fly the study (tens of seconds); `make test` runs everything.
+CHECK_PYTEST := -m "not integration and not slow" --ignore=tests/test_study.py --ignore=tests/test_montecarlo.py
+
+check: $(STAMP)
+	$(BIN)/ruff check autopilot sim tests
+	$(BIN)/mypy
+	$(BIN)/python -m pytest -q $(CHECK_PYTEST); rc=$$?; \
 	if [ $$rc -eq 5 ]; then echo 'pytest collected no tests' >&2; exit 1; fi; exit $$rc
 
 bench: $(STAMP)
 	$(BIN)/uuv-autopilot bench
 
 clean:
-	rm -rf $(VENV) .pytest_cache build *.egg-info
+	rm -rf $(VENV) .pytest_cache .mypy_cache build *.egg-info

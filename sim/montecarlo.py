@@ -28,6 +28,7 @@ import logging
 import math
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -195,8 +196,9 @@ class PopulationMetrics:
 
     def vehicle(self, i: int) -> RunMetrics:
         """The metrics of vehicle i, as ``compare`` reports one run."""
-        return RunMetrics(**{name: (float(getattr(self, name)[i]) if getattr(self, name).ndim == 1
-                                    else getattr(self, name)[i].copy()) for name in METRIC_NAMES})
+        values: dict[str, Any] = {name: (float(getattr(self, name)[i]) if getattr(self, name).ndim == 1
+                                         else getattr(self, name)[i].copy()) for name in METRIC_NAMES}
+        return RunMetrics(**values)
 
     @property
     def speed_jump(self) -> Array:
@@ -477,7 +479,7 @@ def format_markdown(result: MonteCarloResult, wall_time_s: float | None = None) 
             f"## Claims over the population\n{claims}")
 
 
-def _json_value(value: object) -> list[float] | float:
+def _json_value(value: Any) -> list[float] | float:  # a float or an array
     return float(value) if np.ndim(value) == 0 else [float(v) for v in np.asarray(value)]
 
 

@@ -121,8 +121,8 @@ def write_distribution_plot(result: MonteCarloResult, out_dir: str | Path) -> Pa
     for col, path in enumerate(paths):
         laws = [law for law in result.config.laws if f"{path}/{law}" in result.metrics]
         pops = [result.metrics[f"{path}/{law}"] for law in laws]
-        rows = ((pops and [p.speed_jump for p in pops], "max(|u_c|, |v_c|) at engage (m/s)"),
-                (pops and [np.maximum(p.pos_rmse_after_settle, 1e-9) for p in pops],
+        rows = (([p.speed_jump for p in pops], "max(|u_c|, |v_c|) at engage (m/s)"),
+                ([np.maximum(p.pos_rmse_after_settle, 1e-9) for p in pops],
                  f"pos RMSE after {result.config.settle:g} s (m)"))
         for row, (data, label) in enumerate(rows):
             ax = axes[row][col]

@@ -1,0 +1,136 @@
+"""Reporting: what the core decided, told to the world without slowing the loop.
+
+- MAVLink STATUSTEXT (through the session's ``statustext``) for failsafe and mode changes;
+- Zenoh telemetry (``autopilot.telemetry``): the state every cycle, events on change, the
+  status at 1 Hz; publishing only queues (a worker thread sends);
+- the recorders: ``cycles.csv`` (one row per control cycle) and the tlog (every packet in and
+  out, written by the link endpoint).
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+from pymavlink.dialects.v20 import ardupilotmega as mavlink2
+
+from autopilot.core.autopilot import StepResult
+from autopilot.core.modes import Mode, ModeTransition
+from autopilot.core.safety import Transition
+from autopilot.link.tlog import TlogWriter
+from autopilot.service.config import ServiceConfig
+from autopilot.service.cycle_log import CycleLog
+from autopilot.telemetry.publisher import TelemetryPublisher
+from autopilot.telemetry.schema import EventSample, StateSample, StatusSample
+from autopilot.vehicle.model import wrap_angle
+
+log = logging.getLogger("autopilot.service")
+
+CYCLE_COLUMNS = (
+    "t", "x", "y", "psi", "u", "v", "r", "x_ref", "y_ref", "psi_ref",
+    "u_c", "v_c", "r_c", "tau_x", "tau_y", "tau_n", "ach_x", "ach_y", "ach_n",
+    "engaged", "failsafe", "lateness_ms", "compute_us",
+)
+"""The columns of ``cycles.csv`` (NED m/rad, body FRD m/s, rad/s, N, N m; ms; us)."""
+
+StatusText = Callable[[str, int], None]
+
+
+class Reporter:
+    """Telemetry and recorders of one service. ``statustext(text, severity)`` sends on MAVLink."""
+
+    def __init__(self, config: ServiceConfig, statustext: StatusText,
+                 on_command: Callable[[str], None] | None = None) -> None:
+        self.config = config
+        self.statustext = statustext
+        self.telemetry = (TelemetryPublisher(config.telemetry, on_command=on_command)
+                          if config.telemetry.enabled else None)
+        self.tlog: TlogWriter | None = None
+        self.cycle_log: CycleLog | None = None
+        self._seq = 0
+        self._status_seq = 0
+        self._event_seq = 0
+
+    def open(self, run_dir: Path | None) -> None:
+        """Start the telemetry worker and open the recorders in ``run_dir`` (None: no recording)."""
+        if run_dir is not None:
+            run_dir.mkdir(parents=True, exist_ok=True)
+            if self.config.record_tlog:
+                self.tlog = TlogWriter(run_dir / "service.tlog")
+            if self.config.record_cycles:
+                self.cycle_log = CycleLog(run_dir / "cycles.csv", CYCLE_COLUMNS)
+        if self.telemetry is not None:
+            self.telemetry.start()
+
+    def close(self) -> None:
+        """Flush and close the recorders and the telemetry session."""
+        if self.tlog is not None:
+            self.tlog.close()
+        if self.cycle_log is not None:
+            self.cycle_log.close()
+        if self.telemetry is not None:
+            self.telemetry.close()
+
+    def event(self, t: float, event: str, cause: str = "", detail: str = "") -> None:
+        """One event on ``<prefix>/events`` (vehicle time t, s)."""
+        if self.telemetry is not None:
+            self._event_seq += 1
+            self.telemetry.publish_event(EventSample(t, self._event_seq, event, cause, detail))
+
+    def status(self, sample: StatusSample) -> None:
+        """The 1 Hz status on ``<prefix>/status``."""
+        if self.telemetry is not None:
+            self.telemetry.publish_status(sample)
+
+    def next_status_seq(self) -> int:
+        """The sequence number of the next status sample."""
+        self._status_seq += 1
+        return self._status_seq
+
+    def failsafe(self, tr: Transition, t: float) -> None:
+        """A change of the watchdog's causes: log, STATUSTEXT and an event per cause."""
+        for cause in tr.raised:
+            log.warning("FAILSAFE %s: neutral thrust", cause.value)
+            self.statustext(f"UUV-AP failsafe: {cause.value}", mavlink2.MAV_SEVERITY_CRITICAL)
+            self.event(t, "failsafe_enter", cause.value)
+        for cause in tr.cleared:
+            log.warning("failsafe %s cleared", cause.value)
+            self.statustext(f"UUV-AP cleared: {cause.value}", mavlink2.MAV_SEVERITY_NOTICE)
+            self.event(t, "failsafe_clear", cause.value)
+
+    def mode(self, tr: ModeTransition, t: float, detail: str) -> None:
+        """A change of the core's mode: log and an event (``mode``, the new mode, the reason)."""
+        if tr.engage:
+            log.info("engaged %s, at t=%.2f s", detail, t)
+        else:
+            log.info("mode %s -> %s at t=%.2f s: %s", tr.source.value, tr.target.value, t, tr.reason)
+        self.event(t, "mode", tr.target.value, tr.reason)
+
+    def cycle(self, result: StepResult, lateness: float, compute: float) -> None:
+        """One cycle's state sample and cycle-log row."""
+        self._seq += 1
+        zero = np.zeros(3)
+        est, ref, command, setpoint, t = (result.estimate, result.reference, result.command,
+                                          result.setpoint, result.t)
+        eta = est.eta if est is not None else zero
+        nu = est.nu if est is not None else zero
+        eta_ref = ref.eta if ref is not None else eta
+        eta_ref_dot = ref.eta_dot if ref is not None else zero
+        error = np.array([eta_ref[0] - eta[0], eta_ref[1] - eta[1],
+                          float(wrap_angle(eta_ref[2] - eta[2]))])
+        v_c = command.velocity if command is not None else zero
+        tau = result.tau_sent
+        failsafe = bool(result.causes) and result.mode is Mode.FAILSAFE
+        if self.telemetry is not None:
+            internals = ({k: np.asarray(v, dtype=float) for k, v in command.internals.items()
+                          if np.size(v) == 3} if command is not None else {})
+            self.telemetry.publish_state(StateSample(
+                t=t, seq=self._seq, eta=eta, nu=nu, eta_ref=eta_ref, eta_ref_dot=eta_ref_dot,
+                error=error, v_c=v_c, tau=tau, thrust=setpoint.thrusts,
+                output=np.asarray(setpoint.values, dtype=float), internals=internals))
+        if self.cycle_log is not None:
+            self.cycle_log.write([t, *eta, *nu, *eta_ref, *v_c, *tau, *setpoint.achieved_tau,
+                                  float(result.engaged), float(failsafe),
+                                  lateness * 1e3, compute * 1e6])

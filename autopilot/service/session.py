@@ -1,0 +1,163 @@
+"""The MAVLink session with the vehicle: what comes in goes to the core, what the core asks for
+goes out, and the vehicle's life cycle (first heartbeat, lost link, reconnect, reboot).
+
+Inbound: HEARTBEATs give the vehicle's status (armed, mode) to the core; state messages feed the
+:class:`VehicleClock` (their ``time_boot_ms``) and, decoded into typed measurements, the core's
+estimator; a clock that runs backwards is a vehicle reboot, told to the core. Outbound: our own
+1 Hz heartbeat, the stream requests (SET_MESSAGE_INTERVAL), the configured mode and arming, the
+core's setpoints and STATUSTEXT. Times here are local (monotonic) seconds: a dead vehicle's clock
+stops, ours does not.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+from collections.abc import Callable
+
+from pymavlink.dialects.v20 import ardupilotmega as mavlink2
+
+from autopilot.core.autopilot import Autopilot
+from autopilot.estimation import Outcome
+from autopilot.link import commands
+from autopilot.link.decode import VehicleStatus, decode_heartbeat, decode_measurements
+from autopilot.link.tlog import TlogWriter
+from autopilot.link.transport import MavlinkEndpoint
+from autopilot.service.config import ServiceConfig
+from autopilot.service.vehicle_clock import VehicleClock
+
+log = logging.getLogger("autopilot.service")
+
+CLOCK_MESSAGES = frozenset({"ATTITUDE", "LOCAL_POSITION_NED", "SYSTEM_TIME", "GLOBAL_POSITION_INT"})
+"""Messages whose ``time_boot_ms`` feeds the vehicle clock."""
+
+RECONFIGURE_AFTER_S = 2.0
+"""Without fresh state for this long (local s) while the link is up, the streams are asked again."""
+
+
+class VehicleSession:
+    """One vehicle's MAVLink session for ``core``; ``open()`` it, then ``supervise()`` at 2 Hz."""
+
+    def __init__(self, config: ServiceConfig, core: Autopilot, clock: VehicleClock,
+                 on_reboot: Callable[[], None] | None = None) -> None:
+        self.config = config
+        self.core = core
+        self.clock = clock
+        self.on_reboot = on_reboot
+        self.endpoint: MavlinkEndpoint | None = None
+        self.vehicle: VehicleStatus | None = None
+        self.last_heartbeat: float | None = None
+        self.last_state: float | None = None
+        self.link_up = False
+        self.counters: dict[str, int] = {"measurements_rejected": 0, "vehicle_reboots": 0,
+                                         "reconnects": 0, "acks": 0, "nacks": 0}
+        self._last_stream_request = -math.inf
+        self._clock_reboots_seen = 0
+
+    async def open(self, recorder: TlogWriter | None) -> None:
+        """Open the MAVLink endpoint (OSError if it cannot be)."""
+        self.endpoint = await MavlinkEndpoint.open(self.config.link, on_message=self.on_message,
+                                                   recorder=recorder)
+
+    def close(self) -> None:
+        """Close the endpoint."""
+        if self.endpoint is not None:
+            self.endpoint.close()
+
+    # -- inbound -----------------------------------------------------------------------------
+
+    def on_message(self, msg: mavlink2.MAVLink_message) -> None:
+        """One message from the vehicle (already filtered by sysid and signing)."""
+        now = time.monotonic()
+        mtype = msg.get_type()
+        if mtype == "HEARTBEAT":
+            status = decode_heartbeat(msg)
+            if status is not None:
+                self.vehicle = status
+                self.last_heartbeat = now
+                self.core.observe_vehicle(status.armed)
+            return
+        if mtype == "COMMAND_ACK":
+            self.counters["acks" if msg.result == mavlink2.MAV_RESULT_ACCEPTED else "nacks"] += 1
+            return
+        if mtype in CLOCK_MESSAGES:
+            self.clock.add(now, msg.time_boot_ms / 1000.0)
+            if self.clock.reboots != self._clock_reboots_seen:
+                self._vehicle_rebooted()
+        decoded = decode_measurements(msg)
+        if decoded.rejected:
+            self.counters["measurements_rejected"] += len(decoded.rejected)
+            log.debug("rejected fields in %s: %s", mtype, decoded.rejected)
+        for m in decoded.measurements:
+            if self.core.add_measurement(m) is Outcome.ACCEPTED:
+                self.last_state = now
+
+    def _vehicle_rebooted(self) -> None:
+        """The vehicle's clock ran backwards: it restarted. The core starts its estimate and
+        mission anew; the streams are requested again."""
+        self._clock_reboots_seen = self.clock.reboots
+        self.counters["vehicle_reboots"] += 1
+        log.warning("vehicle clock went backwards: vehicle restarted; re-initialising")
+        self.core.vehicle_rebooted()
+        self._last_stream_request = -math.inf
+        if self.on_reboot is not None:
+            self.on_reboot()
+
+    # -- outbound ----------------------------------------------------------------------------
+
+    def send(self, msg: mavlink2.MAVLink_message | None) -> None:
+        """Send one message to the vehicle (nothing before the endpoint is open, or for None)."""
+        if self.endpoint is not None and msg is not None:
+            self.endpoint.send(msg)
+
+    def target(self) -> tuple[int, int]:
+        """The vehicle's (sysid, compid): from its heartbeat, else from the config."""
+        sysid = self.vehicle.sysid if self.vehicle else (self.config.link.vehicle_sysid or 1)
+        return sysid, 1
+
+    def statustext(self, text: str, severity: int) -> None:
+        """A STATUSTEXT to the vehicle (and the ground station behind it)."""
+        self.send(commands.statustext(text, severity))
+
+    def heartbeat(self) -> None:
+        """Our own heartbeat (onboard controller)."""
+        self.send(commands.heartbeat())
+
+    def arm(self, armed: bool) -> None:
+        """COMMAND_LONG arm or disarm."""
+        ts, tc = self.target()
+        self.send(commands.arm_disarm(ts, tc, armed))
+
+    def configure_vehicle(self, now: float) -> None:
+        """Request the streams we need, set the mode and arm (at start and after a reconnect)."""
+        ts, tc = self.target()
+        for name, rate in self.config.streams.items():
+            self.send(commands.request_message_interval(ts, tc, name, rate))
+        self._last_stream_request = now
+        self.send(commands.set_mode(ts, tc, self.config.output.mode))
+        if self.config.output.arm:
+            self.send(commands.arm_disarm(ts, tc, True))
+
+    # -- life cycle ----------------------------------------------------------------------------
+
+    def link_alive(self, now: float) -> bool:
+        """A heartbeat within ``link_timeout`` s of local time ``now``."""
+        return self.last_heartbeat is not None and now - self.last_heartbeat < self.config.link_timeout
+
+    def supervise(self, now: float) -> None:
+        """Link bookkeeping (2 Hz): configure the vehicle when the link comes up, say when it
+        goes, ask for the streams again when the state stops."""
+        alive = self.link_alive(now)
+        if alive and not self.link_up:
+            self.link_up = True
+            if self.counters["reconnects"] or self._last_stream_request > -math.inf:
+                log.info("vehicle link back")
+            self.counters["reconnects"] += 1
+            self.configure_vehicle(now)
+        elif not alive and self.link_up:
+            self.link_up = False
+            log.warning("vehicle link lost (no heartbeat for %.1f s)", self.config.link_timeout)
+        elif alive and (self.last_state is None or now - self.last_state > RECONFIGURE_AFTER_S) \
+                and now - self._last_stream_request > RECONFIGURE_AFTER_S:
+            self.configure_vehicle(now)
