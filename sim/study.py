@@ -24,6 +24,15 @@ the full study and 0, none, when RUNs are named):
 A claim run equal to a paper run (same path, law, seed and the V_c_dot source the gains file
 configures) is not flown twice: it is that paper run's log, under its claim-run name.
 
+The paper applies tau directly. The *actuated runs* (the JSON's ``actuated_runs``;
+``--actuated``, on for the full study and off when RUNs are named) fly the same laws on the same
+paths through the vehicle's real output path instead: ``straight-actuated/<LAW>`` and
+``circle-actuated/<LAW>``. That path is the thruster allocation (``config/allocation.yaml``,
+scale mode: the wrench's direction kept when a thruster saturates), then a per-thruster PWM stage
+(``autopilot.core.output.AllocatedOutput``). The plant gets the achieved wrench, and so does the
+law's anti-windup. CB's speed jump saturates the thrusters, so these runs show the anti-windup
+acting.
+
 A RUN is ``<path>/<LAW>``, a law alone (``BB+BSMC``: the straight and the circle) or a path alone
 (``circle``: every law on it). Output: a Markdown table of the metrics (``sim/metrics.py``) on
 stdout, then the paper's claims each with the measured verdict (the claims over seeds last);
@@ -72,6 +81,7 @@ from sim.runner import RunLog, RunSetup, SimulationError, StackedPath, run_many
 
 if TYPE_CHECKING:
     from autopilot.control import HybridController
+    from autopilot.core.output import OutputModel
     from autopilot.estimation import StateEstimator
     from autopilot.guidance.paths import ReferencePath
 
@@ -87,6 +97,10 @@ DEFAULT_CLAIM_SEEDS = 5
 NOISELESS_PATHS: tuple[str, ...] = ("straight", "circle")
 NOISY_PATHS: tuple[str, ...] = ("circle-noisy", "circle-noisy-raw")
 RAW_PATHS: tuple[str, ...] = ("circle-noisy-raw",)
+ACTUATED_PATHS: tuple[str, ...] = ("straight-actuated", "circle-actuated")
+"""The paper's paths flown through the vehicle's allocation and output stage (module docstring)."""
+ACTUATED_OUTPUT = "ardusub-passthrough"
+"""The output stage of the actuated runs: per-thruster PWM (the paper's UUV has no ArduSub frame)."""
 """The noisy scenarios whose controller is fed the raw measurements (no estimator)."""
 NOISY_LAWS: tuple[str, ...] = ("CB+SAT", "BB+BSMC")
 log = logging.getLogger(__name__)
@@ -125,6 +139,11 @@ class RunSpec:
     def noisy(self) -> bool:
         """The paper's process and measurement noise is on (one of :data:`NOISY_PATHS`)."""
         return self.path in NOISY_PATHS
+
+    @functools.cached_property
+    def actuated(self) -> bool:
+        """Flown through the vehicle's allocation and output stage (one of :data:`ACTUATED_PATHS`)."""
+        return self.path in ACTUATED_PATHS
 
     @functools.cached_property
     def raw_measurements(self) -> bool:
@@ -171,6 +190,11 @@ def claim_runs(config: StudyConfig) -> list[RunSpec]:
                     for law in CLAIM_NOISY_LAWS for seed in config.claim_seed_list]
 
 
+def actuated_runs(config: StudyConfig) -> list[RunSpec]:
+    """The actuated runs of ``config`` (none unless ``config.actuated``): every law on both paths."""
+    return [RunSpec(p, law) for p in ACTUATED_PATHS for law in LAWS] if config.actuated else []
+
+
 def _unknown_run(name: str) -> str:
     return (f"unknown run {name!r}: give PATH/LAW, a LAW or a PATH; paths: "
             f"{', '.join(NOISELESS_PATHS)} (laws {', '.join(LAWS)}), {', '.join(NOISY_PATHS)} "
@@ -189,6 +213,7 @@ class StudyConfig:
     noise: NoiseModel = PAPER_NOISE
     gains: str | None = None  # controller gains YAML; None = config/controller.yaml
     claim_seeds: int = 0  # seeds of the claims over seeds (seed .. seed + claim_seeds - 1); 0 = none
+    actuated: bool = False  # fly the actuated runs too (module docstring)
 
     @property
     def claim_seed_list(self) -> list[int]:
@@ -224,7 +249,9 @@ class StudyConfig:
                 "controller_gains": self.gains or "config/controller.yaml",
                 "estimator": "autopilot.estimation.StateEstimator, config/estimator.yaml",
                 "raw_runs_accel_source": "model",
-                "claim_seeds": self.claim_seed_list, "claim_chatter_per_s": CHATTER_PER_S}
+                "claim_seeds": self.claim_seed_list, "claim_chatter_per_s": CHATTER_PER_S,
+                "actuated_output": (f"allocation ({self.vehicle}, config/allocation.yaml) + "
+                                    f"{ACTUATED_OUTPUT}") if self.actuated else None}
 
 
 @dataclass(frozen=True)
@@ -246,14 +273,30 @@ class StudyResult:
     metrics: Mapping[str, RunMetrics]
     wall_time_s: float
     claim_runs: ClaimRuns | None = None
+    actuated_logs: Mapping[str, RunLog] = dataclasses.field(default_factory=dict)
+    actuated_metrics: Mapping[str, RunMetrics] = dataclasses.field(default_factory=dict)
 
     def as_json(self) -> dict[str, object]:
         """The documented layout: ``{"runs": {name: {metric: value}}, "config": {...},
-        "claim_runs": {name: {metric: value}}}`` (``claim_runs`` empty without claim seeds)."""
+        "claim_runs": {name: {metric: value}}, "actuated_runs": {name: {metric: value,
+        "saturated_share": x}}}`` (``claim_runs`` / ``actuated_runs`` empty when not flown)."""
         extra = {} if self.claim_runs is None else self.claim_runs.metrics
+        actuated = {name: {**m.as_json(), "saturated_share": saturated_share(self.actuated_logs[name])}
+                    for name, m in self.actuated_metrics.items()}
         return {"runs": {name: m.as_json() for name, m in self.metrics.items()},
                 "config": {**self.config.as_json(), "wall_time_s": self.wall_time_s},
-                "claim_runs": {name: m.as_json() for name, m in extra.items()}}
+                "claim_runs": {name: m.as_json() for name, m in extra.items()},
+                "actuated_runs": actuated}
+
+
+def saturated_share(log: RunLog) -> float:
+    """The share of the steps of an actuated run whose commanded wrench the thrusters could not
+    produce (achieved differs from commanded by more than the anti-windup's tolerance)."""
+    cmd = log.internals.get("tau_cmd")
+    if cmd is None:
+        return 0.0
+    short = np.abs(cmd - log.tau) > 1e-6 * (1.0 + np.abs(cmd))
+    return float(np.mean(np.any(short, axis=-1)))
 
 
 # --- the pieces the study is built from (control, guidance, estimation) ------------------------
@@ -261,7 +304,17 @@ class StudyResult:
 def _paths() -> dict[str, Callable[[], ReferencePath]]:
     from autopilot.guidance.paths import paper_circle, paper_straight
     return {"straight": paper_straight, "circle": paper_circle, "circle-noisy": paper_circle,
-            "circle-noisy-raw": paper_circle}
+            "circle-noisy-raw": paper_circle, "straight-actuated": paper_straight,
+            "circle-actuated": paper_circle}
+
+
+def _actuated_output(vehicle: str) -> OutputModel:
+    """The vehicle's allocation and the per-thruster PWM stage (the actuated runs)."""
+    from autopilot.allocation import load_allocator
+    from autopilot.core.output import build_output_model
+    allocator = load_allocator(vehicle)
+    channels = tuple(range(1, len(allocator.layout.thrusters) + 1))
+    return build_output_model(ACTUATED_OUTPUT, allocator, channels=channels)
 
 
 def _controller(law: str, model: VehicleModel, raw_measurements: bool,
@@ -356,7 +409,8 @@ def run_study(specs: Sequence[RunSpec], config: StudyConfig, progress_stream: Te
             twin = RunSpec(spec.path, spec.law)
             if spec.vc_dot == configured and spec.seed in (None, config.seed) and twin in paper:
                 same[spec] = twin
-    flown = list(specs) + [s for s in extra if s not in same]
+    actuated = actuated_runs(config)
+    flown = list(specs) + [s for s in extra if s not in same] + actuated
     bar = ProgressBar(round(config.duration / config.dt) + 1, progress_stream,
                       label=f"{len(flown)} runs")
     t0 = time.perf_counter()
@@ -379,7 +433,9 @@ def run_study(specs: Sequence[RunSpec], config: StudyConfig, progress_stream: Te
         claim_metrics = {s.name: metrics[same[s].name] if s in same
                          else claim_logs[s.name].metrics(config.settle) for s in extra}
         claims = ClaimRuns(tuple(config.claim_seed_list), claim_metrics, claim_logs, vc_dot_gain)
-    return StudyResult(config, ordered, metrics, wall, claims)
+    actuated_logs = {s.name: logs[s.name] for s in actuated}
+    actuated_metrics = {name: log.metrics(config.settle) for name, log in actuated_logs.items()}
+    return StudyResult(config, ordered, metrics, wall, claims, actuated_logs, actuated_metrics)
 
 
 def _units(specs: Sequence[RunSpec]) -> list[list[RunSpec]]:
@@ -388,7 +444,7 @@ def _units(specs: Sequence[RunSpec]) -> list[list[RunSpec]]:
     batches: dict[tuple[str, str | None], list[RunSpec]] = {}
     units: list[list[RunSpec]] = []
     for spec in specs:
-        if spec.noisy:
+        if spec.noisy or spec.actuated:
             units.append([spec])
         else:
             batches.setdefault((spec.law, spec.vc_dot), []).append(spec)
@@ -398,6 +454,8 @@ def _units(specs: Sequence[RunSpec]) -> list[list[RunSpec]]:
 def _unit_cost(unit: Sequence[RunSpec]) -> float:
     """Relative cost of flying a unit (measured: a law on two paths ~1, through the estimator ~4)."""
     spec = unit[0]
+    if spec.actuated:
+        return 1.5
     if spec.raw_measurements:
         return 1.3
     if spec.noisy:
@@ -435,7 +493,10 @@ def _fly(specs: Sequence[RunSpec], config: StudyConfig,
     units = _units(specs)
     for unit in units:
         spec = unit[0]
-        if not spec.noisy:
+        if spec.actuated:
+            setups.append(RunSetup(_controller(spec.law, model, False, config.gains),
+                                   makers[spec.path](), output=_actuated_output(config.vehicle)))
+        elif not spec.noisy:
             setups.append(RunSetup(_controller(spec.law, model, False, config.gains, spec.vc_dot),
                                    path_for(tuple(s.path for s in unit)), np.zeros((len(unit), 6))))
         else:
@@ -448,7 +509,7 @@ def _fly(specs: Sequence[RunSpec], config: StudyConfig,
     logs: dict[str, RunLog] = {}
     for log, unit in zip(results, units, strict=True):
         for i, spec in enumerate(unit):
-            logs[spec.name] = log.vehicle(i)
+            logs[spec.name] = log if log.batch_size is None else log.vehicle(i)
     return logs
 
 
@@ -908,10 +969,28 @@ def format_report(result: StudyResult) -> str:
     extra = result.claim_runs
     also = (f", plus {len(extra.metrics)} claim runs ({_seeds_text(extra.seeds)}, V_c_dot "
             f"{' and '.join(VC_DOT_SOURCES)})") if extra is not None else ""
+    actuated = ""
+    if result.actuated_metrics:
+        actuated = (f", plus {len(result.actuated_metrics)} actuated runs\n\n"
+                    f"## Through the thrusters (allocation, limits, {ACTUATED_OUTPUT}; anti-windup on "
+                    f"the achieved wrench)\n{format_table(result.actuated_metrics)}\n\n"
+                    f"{actuated_summary(result)}")
     return (f"{format_table(result.metrics)}\n\n"
             f"{len(result.metrics)} runs{also}, {cfg.duration:g} s at dt {cfg.dt:g} s on {cfg.vehicle}, "
-            f"settle {cfg.settle:g} s, seed {cfg.seed}; {result.wall_time_s:.1f} s wall time\n\n"
+            f"settle {cfg.settle:g} s, seed {cfg.seed}; {result.wall_time_s:.1f} s wall time{actuated}\n\n"
             f"## Claims of the paper, measured\n{claims}")
+
+
+def actuated_summary(result: StudyResult) -> str:
+    """Per actuated run: how often the thrusters saturated, and the tracking against the ideal run."""
+    lines = []
+    for name, log in result.actuated_logs.items():
+        ideal = result.metrics.get(name.replace("-actuated/", "/"))
+        m = result.actuated_metrics[name]
+        vs = f" (ideal actuator {_fmt(ideal.pos_rmse_after_settle)} m)" if ideal is not None else ""
+        lines.append(f"- {name}: thrusters saturated on {100 * saturated_share(log):.1f}% of the steps; "
+                     f"RMSE after settle {_fmt(m.pos_rmse_after_settle)} m{vs}")
+    return "\n".join(lines)
 
 
 # --- the command ------------------------------------------------------------------------------------
@@ -930,6 +1009,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "BB+BSMC, BB+SAT, CB+BSMC and the noiseless SAT runs, with the analytic and "
                              f"the filtered V_c_dot); 0 = none (default {DEFAULT_CLAIM_SEEDS} for the "
                              "full study, 0 when RUNs are named)")
+    parser.add_argument("--actuated", action=argparse.BooleanOptionalAction, default=None,
+                        help="also fly every law through the vehicle's allocation and output stage "
+                             "(default: on for the full study, off when RUNs are named)")
     parser.add_argument("--vehicle", default="paper_uuv", help="vehicle model (default paper_uuv)")
     parser.add_argument("--gains", help="controller gains YAML (default config/controller.yaml)")
     parser.add_argument("--json", type=Path, help="write the metrics and config as JSON here")
@@ -953,8 +1035,9 @@ def run(args: argparse.Namespace) -> int:
     claim_seeds = args.claim_seeds
     if claim_seeds is None:
         claim_seeds = 0 if args.runs else DEFAULT_CLAIM_SEEDS
+    actuated = not args.runs if args.actuated is None else bool(args.actuated)
     config = StudyConfig(vehicle=args.vehicle, duration=args.duration, dt=args.dt, settle=args.settle,
-                         seed=args.seed, gains=args.gains, claim_seeds=claim_seeds)
+                         seed=args.seed, gains=args.gains, claim_seeds=claim_seeds, actuated=actuated)
     try:
         specs = select_runs(args.runs)
         config.validate()

@@ -447,3 +447,21 @@ def test_study_is_deterministic_for_the_noisy_runs(study: StudyResult) -> None:
                       io.StringIO())
     first = study.logs["circle-noisy-raw/BB+BSMC"]
     np.testing.assert_array_equal(again.logs["circle-noisy-raw/BB+BSMC"].tau, first.tau[:501])
+
+
+def test_actuated_runs_fly_the_allocation_and_saturate_with_cb() -> None:
+    """The actuated runs fly each law through the paper UUV's thrusters: CB's speed jump on the
+    circle asks for more than they give (the anti-windup's case), BB's start does not."""
+    from sim.study import ACTUATED_PATHS, LAWS, StudyConfig, run_study, saturated_share
+
+    result = run_study([], StudyConfig(duration=4.0, settle=2.0, actuated=True))
+    assert set(result.actuated_logs) == {f"{p}/{law}" for p in ACTUATED_PATHS for law in LAWS}
+    cb = result.actuated_logs["circle-actuated/CB+SMC"]
+    bb = result.actuated_logs["circle-actuated/BB+BSMC"]
+    assert saturated_share(cb) > 0.0
+    assert saturated_share(bb) == 0.0
+    # what the plant got is what the thrusters give: within their limits, finite
+    assert np.all(np.isfinite(cb.tau)) and np.max(np.abs(cb.tau[:, 1])) <= 120.0 + 1e-9
+    doc = result.as_json()
+    assert doc["runs"] == {}
+    assert doc["actuated_runs"]["circle-actuated/CB+SMC"]["saturated_share"] > 0.0
