@@ -529,8 +529,12 @@ def _fly_in_processes(parts: list[list[RunSpec]], config: StudyConfig,
     import multiprocessing
     import queue as queue_module
 
-    method = "fork" if "fork" in multiprocessing.get_all_start_methods() else "spawn"
-    ctx = multiprocessing.get_context(method)
+    ctx: multiprocessing.context.DefaultContext | multiprocessing.context.ForkContext | \
+        multiprocessing.context.SpawnContext
+    if "fork" in multiprocessing.get_all_start_methods():
+        ctx = multiprocessing.get_context("fork")
+    else:
+        ctx = multiprocessing.get_context("spawn")
     channel = ctx.Queue()
     procs = [ctx.Process(target=_worker, args=(part, config, channel, i), daemon=True)
              for i, part in enumerate(parts)]

@@ -261,7 +261,7 @@ class Autopilot:
                 command, command_error = None, str(exc)
                 self._output_finite = False
             if mode is Mode.ENGAGED and self._output_finite and command is not None:
-                setpoint = self.output.command(np.asarray(command.tau, dtype=float))
+                setpoint = self.output.command(command)
                 if not np.all(np.isfinite(setpoint.achieved_tau)):
                     setpoint = self.output.neutral()
         self._achieved = setpoint.achieved_tau if mode is Mode.ENGAGED else None

@@ -36,6 +36,7 @@ from autopilot.allocation.ardusub import (
 )
 from autopilot.ardusub import outputs, rc
 from autopilot.link import encode
+from autopilot.state import Command
 
 Array = NDArray[np.float64]
 
@@ -230,8 +231,9 @@ class OutputModel(Protocol):
 
     kind: str
 
-    def command(self, tau: Array) -> Setpoint:
-        """The setpoint for the wrench ``tau`` (finite, checked by the caller)."""
+    def command(self, command: Command) -> Setpoint:
+        """The setpoint for the law's ``command`` (its wrench ``tau``, body FRD N, N, N m, and its
+        velocity ``V_c``, body FRD; both finite, checked by the caller)."""
         ...
 
     def neutral(self) -> Setpoint:
@@ -251,9 +253,9 @@ class IdealActuator:
         zero.setflags(write=False)
         self._neutral = Setpoint(None, zero, (), np.zeros(0))
 
-    def command(self, tau: Array) -> Setpoint:
+    def command(self, command: Command) -> Setpoint:
         """Achieved = commanded, exactly."""
-        return Setpoint(None, tau, (), np.zeros(0))
+        return Setpoint(None, np.asarray(command.tau, dtype=float), (), np.zeros(0))
 
     def neutral(self) -> Setpoint:
         """Zero wrench."""
@@ -270,10 +272,10 @@ class AllocatedOutput:
         self.stage = stage
         self.kind = kind
 
-    def command(self, tau: Array) -> Setpoint:
-        """Allocate ``tau`` and express it as the stage's message; ``achieved_tau`` is what
-        ArduSub's mix of that message produces."""
-        allocation = self.allocator.allocate(tau)
+    def command(self, command: Command) -> Setpoint:
+        """Allocate the law's wrench and express it as the stage's message; ``achieved_tau`` is
+        what ArduSub's mix of that message produces."""
+        allocation = self.allocator.allocate(command.tau)
         return dataclasses.replace(self.stage.setpoint(allocation), allocation=allocation)
 
     def neutral(self) -> Setpoint:
