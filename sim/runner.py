@@ -31,7 +31,7 @@ from typing import Protocol
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from autopilot.core.autopilot import Autopilot, Controller
+from autopilot.core.autopilot import Authority, Autopilot, Controller
 from autopilot.core.mission import Mission
 from autopilot.core.modes import Mode
 from autopilot.core.output import IdealActuator, OutputModel
@@ -274,7 +274,10 @@ class _Loop:
             self.autopilot = core
         else:
             mission = Mission(samplers[key], "absolute")  # type: ignore[arg-type]
-            self.autopilot = Autopilot(setup.controller, mission, output, estimator)
+            self.autopilot = Autopilot(setup.controller, mission, output, estimator,
+                                       authority=Authority(arm_at_start=True))
+        # The simulated vehicle does what the core asks at start: armed by the autopilot.
+        self.autopilot.start_requests()
         self.autopilot.observe_vehicle(armed=True)
         self.estimator = estimator
         self.sensors = setup.schedule.start() if setup.schedule is not None else None

@@ -9,8 +9,9 @@ import numpy as np
 import pytest
 
 from autopilot.allocation import load_allocator
+from autopilot.ardusub.modes import ArduSubMode
 from autopilot.control import build_controller, load_gains
-from autopilot.core.autopilot import Autopilot, Health, VehicleRequest
+from autopilot.core.autopilot import Authority, Autopilot, Health, VehicleRequest
 from autopilot.core.mission import Mission
 from autopilot.core.modes import Mode
 from autopilot.core.output import AllocatedOutput, IdealActuator, build_output_model
@@ -32,7 +33,14 @@ def make_core(vehicle: str = "paper_uuv", law: str = "BB+BSMC", output: str = "i
     allocator = None if output == "ideal" else load_allocator(vehicle)
     return Autopilot(build_controller(law, model, load_gains()), Mission(paper_circle()),
                      build_output_model(output, allocator),
-                     StateEstimator(model) if estimator else None)
+                     StateEstimator(model) if estimator else None,
+                     authority=Authority(arm_at_start=True, start_mode=int(ArduSubMode.MANUAL)))
+
+
+def arm(core: Autopilot) -> None:
+    """Start as the service does: the core asks for MANUAL and arm, the vehicle obeys."""
+    assert [r.action for r in core.start_requests()] == ["set_mode", "arm"]
+    core.observe_vehicle(armed=True, mode=int(ArduSubMode.MANUAL))
 
 
 def at_rest(t: float = 0.0) -> Estimate:
@@ -41,7 +49,7 @@ def at_rest(t: float = 0.0) -> Estimate:
 
 def test_engages_on_the_first_valid_armed_step_and_flies_the_mission() -> None:
     core = make_core()
-    core.observe_vehicle(armed=True)
+    arm(core)
     core.observe_state(at_rest())
     r = core.step(0.0, DT)
     assert r.mode is Mode.ENGAGED and r.transition is not None and r.transition.engage
@@ -61,13 +69,13 @@ def test_neutral_until_the_vehicle_is_armed() -> None:
     assert np.array_equal(r.setpoint.achieved_tau, np.zeros(3))
     assert r.setpoint.message is not None and r.setpoint.message.get_type() == "MANUAL_CONTROL"
     assert (r.setpoint.message.x, r.setpoint.message.y, r.setpoint.message.r) == (0, 0, 0)
-    core.observe_vehicle(armed=True)
+    arm(core)
     assert core.step(DT, DT).mode is Mode.ENGAGED
 
 
 def test_pause_and_resume_by_command() -> None:
     core = make_core()
-    core.observe_vehicle(armed=True)
+    arm(core)
     core.observe_state(at_rest())
     core.step(0.0, DT)
     assert core.command("pause").accepted
@@ -92,7 +100,7 @@ def test_arm_and_disarm_are_requests_for_the_caller_and_unknown_commands_are_ref
 
 def test_a_nan_state_is_a_failsafe_with_neutral_output_and_recovers() -> None:
     core = make_core(vehicle="bluerov2", output="ardusub-manual")
-    core.observe_vehicle(armed=True)
+    arm(core)
     core.observe_state(at_rest())
     assert core.step(0.0, DT).mode is Mode.ENGAGED
     core.observe_state(Estimate(eta=np.array([np.nan, 0.0, 0.0]), nu=np.zeros(3), t=DT))
@@ -110,7 +118,7 @@ def test_a_nan_state_is_a_failsafe_with_neutral_output_and_recovers() -> None:
 
 def test_stale_state_and_lost_link_come_from_the_callers_health() -> None:
     core = make_core()
-    core.observe_vehicle(armed=True)
+    arm(core)
     core.observe_state(at_rest())
     assert core.step(0.0, DT, Health(10.0, 10.0, True)).mode is Mode.ENGAGED
     r = core.step(DT, DT, Health(11.0, 10.0, True))
@@ -122,7 +130,7 @@ def test_stale_state_and_lost_link_come_from_the_callers_health() -> None:
 
 def test_a_vehicle_reboot_waits_again_and_restarts_the_mission() -> None:
     core = make_core(estimator=True)
-    core.observe_vehicle(armed=True)
+    arm(core)
     for kind, z in ((MeasurementKind.POSITION, [0.0, 0.0]), (MeasurementKind.HEADING, [0.0]),
                     (MeasurementKind.BODY_VELOCITY, [0.0, 0.0]), (MeasurementKind.YAW_RATE, [0.0])):
         core.add_measurement(Measurement(kind, 5.0, np.array(z)))
@@ -136,7 +144,7 @@ def test_a_vehicle_reboot_waits_again_and_restarts_the_mission() -> None:
 
 def test_stop_is_final_and_neutral() -> None:
     core = make_core()
-    core.observe_vehicle(armed=True)
+    arm(core)
     core.observe_state(at_rest())
     core.step(0.0, DT)
     core.stop()
@@ -147,7 +155,7 @@ def test_stop_is_final_and_neutral() -> None:
 
 def test_the_achieved_wrench_is_what_the_message_makes_arduSub_produce() -> None:
     core = make_core(vehicle="bluerov2", output="ardusub-manual")
-    core.observe_vehicle(armed=True)
+    arm(core)
     core.observe_state(Estimate(eta=np.array([-3.0, 2.0, 0.4]), nu=np.zeros(3), t=0.0))
     r = core.step(0.0, DT)
     for k in range(1, 50):
@@ -169,7 +177,7 @@ def test_the_achieved_wrench_is_what_the_message_makes_arduSub_produce() -> None
 def test_same_inputs_give_the_same_outputs() -> None:
     def fly() -> list[np.ndarray]:
         core = make_core(vehicle="bluerov2", output="ardusub-manual")
-        core.observe_vehicle(armed=True)
+        arm(core)
         out = []
         for k in range(30):
             core.observe_state(Estimate(eta=np.array([0.01 * k, 0.0, 0.0]), nu=np.zeros(3), t=k * DT))
@@ -236,3 +244,117 @@ def test_an_offline_run_on_the_service_schedule_tracks() -> None:
     err = np.hypot(*(log.reference[-500:, :2] - log.state[-500:, :2]).T)
     assert float(np.sqrt(np.mean(err ** 2))) < 0.3
     assert not isinstance(IdealActuator(), AllocatedOutput)
+
+
+# --- the pilot has authority ---------------------------------------------------------------
+
+MANUAL, STABILIZE = int(ArduSubMode.MANUAL), int(ArduSubMode.STABILIZE)
+
+
+def flying(vehicle: str = "bluerov2", output: str = "ardusub-manual") -> Autopilot:
+    core = make_core(vehicle=vehicle, output=output)
+    arm(core)
+    core.observe_state(at_rest())
+    assert core.step(0.0, DT).mode is Mode.ENGAGED
+    return core
+
+
+def test_a_disarm_by_the_pilot_holds_until_an_operator_engage() -> None:
+    core = flying()
+    core.observe_vehicle(armed=False, mode=MANUAL)
+    r = core.step(DT, DT)
+    assert r.mode is Mode.HELD and r.transition is not None
+    assert r.transition.reason == "disarmed by the pilot" and r.transition.disengage
+    assert np.array_equal(r.tau_sent, np.zeros(3))
+    # the pilot arms again: still held, the autopilot does not take the vehicle back by itself
+    core.observe_vehicle(armed=True, mode=MANUAL)
+    for k in range(2, 50):
+        assert core.step(k * DT, DT).mode is Mode.HELD
+    reply = core.command("engage")
+    assert reply.accepted and "released" in reply.detail and reply.request is None
+    assert core.step(0.5, DT).mode is Mode.ENGAGED
+
+
+def test_a_disarm_the_operator_asked_for_is_not_a_takeover() -> None:
+    core = flying()
+    assert core.command("disarm").request is VehicleRequest.DISARM
+    core.observe_vehicle(armed=False, mode=MANUAL)
+    r = core.step(DT, DT)
+    assert r.mode is Mode.READY and core.hold_reason is None
+
+
+def test_an_arm_the_autopilot_did_not_send_holds() -> None:
+    core = make_core(vehicle="bluerov2", output="ardusub-manual")
+    core.observe_state(at_rest())
+    core.observe_vehicle(armed=False, mode=MANUAL)  # no start requests: nothing asked
+    assert core.step(0.0, DT).mode is Mode.READY
+    core.observe_vehicle(armed=True, mode=MANUAL)
+    r = core.step(DT, DT)
+    assert r.mode is Mode.HELD and r.transition is not None and "armed by someone else" in r.transition.reason
+
+
+def test_a_vehicle_armed_before_the_autopilot_asked_holds() -> None:
+    core = make_core(vehicle="bluerov2", output="ardusub-manual")
+    core.observe_state(at_rest())
+    core.observe_vehicle(armed=True, mode=MANUAL)
+    assert core.step(0.0, DT).mode is Mode.HELD
+    core.command("engage")
+    assert core.step(DT, DT).mode is Mode.ENGAGED
+
+
+def test_a_mode_change_by_the_pilot_holds_and_the_output_flies_only_in_its_modes() -> None:
+    core = flying()
+    core.observe_vehicle(armed=True, mode=STABILIZE)
+    r = core.step(DT, DT)
+    assert r.mode is Mode.HELD and r.transition is not None and "STABILIZE" in r.transition.reason
+    core.command("engage")
+    r = core.step(2 * DT, DT)  # released, but MANUAL_CONTROL means other things in STABILIZE
+    assert r.mode is Mode.READY and r.transition is not None
+    assert "ardusub-manual flies in MANUAL only" in r.transition.reason
+    assert np.array_equal(r.tau_sent, np.zeros(3))
+
+
+def test_passthrough_flies_in_any_mode() -> None:
+    model = load_vehicle("bluerov2")
+    output = build_output_model("ardusub-passthrough", load_allocator("bluerov2"),
+                                channels=(9, 10, 11, 12, 13, 14))
+    core = Autopilot(build_controller("BB+BSMC", model, load_gains()), Mission(paper_circle()), output,
+                     authority=Authority(arm_at_start=True))
+    core.start_requests()
+    core.observe_vehicle(armed=True, mode=STABILIZE)
+    core.observe_state(at_rest())
+    assert core.step(0.0, DT).mode is Mode.ENGAGED
+
+
+def test_stick_input_beyond_the_dead_band_hands_control_to_the_pilot() -> None:
+    core = flying()
+    assert not core.observe_pilot_input((0.02, -0.03, 0.0, 0.01))
+    assert core.step(DT, DT).mode is Mode.ENGAGED
+    assert core.observe_pilot_input((0.0, 0.4, 0.0, 0.0))
+    r = core.step(2 * DT, DT)
+    assert r.mode is Mode.HELD and r.transition is not None and r.transition.reason == "pilot stick input"
+
+
+def test_the_start_requests_are_made_once_and_a_reboot_asks_for_nothing() -> None:
+    core = flying()
+    assert core.start_requests()  # the shell calls it once; asking again is the caller's choice
+    core.vehicle_rebooted()
+    core.observe_vehicle(armed=False, mode=MANUAL)  # a rebooted ArduSub comes back disarmed
+    core.observe_state(at_rest(DT))
+    assert core.step(DT, DT).mode is Mode.WAITING  # the reboot's own cycle
+    for k in range(2, 20):
+        r = core.step(k * DT, DT)
+        assert r.mode is Mode.READY  # not held (the restart was not the pilot), never re-armed
+    assert core.hold_reason is None
+    core.observe_vehicle(armed=True, mode=MANUAL)  # the pilot arms the restarted vehicle
+    assert core.step(0.3, DT).mode is Mode.HELD
+    assert core.hold_reason == "armed by someone else"
+
+
+def test_a_requested_change_that_never_shows_expires() -> None:
+    core = make_core(vehicle="bluerov2", output="ardusub-manual")
+    core.start_requests()
+    for _ in range(Authority().expect_heartbeats + 1):
+        core.observe_vehicle(armed=False, mode=MANUAL)  # the vehicle refused to arm
+    core.observe_vehicle(armed=True, mode=MANUAL)  # later, someone else arms it
+    assert core.hold_reason == "armed by someone else"

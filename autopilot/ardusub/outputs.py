@@ -6,6 +6,8 @@ channel and PWM facts they rely on are in :mod:`autopilot.ardusub.rc`.
 
 from __future__ import annotations
 
+from autopilot.ardusub.modes import ArduSubMode
+
 MANUAL = "ardusub-manual"
 RC = "ardusub-rc"
 PASSTHROUGH = "ardusub-passthrough"
@@ -19,8 +21,18 @@ OUTPUT_KINDS: dict[str, str] = {
 OUTPUTS: tuple[str, ...] = tuple(OUTPUT_KINDS)
 DEFAULT_OUTPUT = MANUAL
 
+#: The vehicle modes each kind is valid in (None: any). The stick kinds are expressed through the
+#: inverse of MANUAL's mixer: in STABILIZE or ALT_HOLD ArduSub reads the yaw stick as a rate
+#: target and holds attitude itself (ArduSub mode_stabilize.cpp), so they mean something else
+#: there. Passthrough bypasses the mixer (SERVOn_FUNCTION = RCINn) and holds in any mode.
+VALID_MODES: dict[str, frozenset[ArduSubMode] | None] = {
+    MANUAL: frozenset({ArduSubMode.MANUAL}),
+    RC: frozenset({ArduSubMode.MANUAL}),
+    PASSTHROUGH: None,
+}
+
 #: RC channels of the passthrough kind by default (thruster/motor n on the n-th), 1..18.
 PASSTHROUGH_CHANNELS_DEFAULT: tuple[int, ...] = (9, 10, 11, 12)
 
 __all__ = ["DEFAULT_OUTPUT", "MANUAL", "OUTPUTS", "OUTPUT_KINDS", "PASSTHROUGH",
-           "PASSTHROUGH_CHANNELS_DEFAULT", "RC"]
+           "PASSTHROUGH_CHANNELS_DEFAULT", "RC", "VALID_MODES"]

@@ -7,8 +7,10 @@ clock, no threads. Everything it decides from is handed to it:
 - typed measurements (``add_measurement``: ``autopilot.estimation.Measurement``, NED pose and
   body FRD velocity, stamped on the vehicle's clock), or, without an estimator, the state itself
   (``observe_state``: the true state of an offline plant, or raw sensor values);
-- vehicle events: ``observe_vehicle(armed)`` (from the HEARTBEAT), ``vehicle_rebooted()``;
-- operator commands: ``command("pause" | "resume" | "clear_geofence" | "arm" | "disarm")``;
+- vehicle events: ``observe_vehicle(armed, mode)`` (from the HEARTBEAT), ``vehicle_rebooted()``,
+  ``observe_pilot_input(sticks)`` (a ground station's MANUAL_CONTROL seen on its way);
+- operator commands: ``command("pause" | "resume" | "engage" | "clear_geofence" | "arm" |
+  "disarm")``;
 - per cycle, ``step(t, dt, health)``: the vehicle time t (s), the period dt (s), and the link's
   health as the caller measured it on its own clock (:class:`Health`).
 
@@ -18,17 +20,23 @@ model with the wrench the actuators will really produce. That achieved wrench is
 the law's anti-windup (next step's ``achieved_tau``) and into the estimator's process input
 (``set_input``), so the loop is closed the same way live and offline. The mode decisions are
 made by :class:`autopilot.core.modes.ModeMachine` (its transition table is in that module).
+
+The pilot has authority (:class:`Authority`). The core asks for an arm or a mode change only at
+start (``start_requests``, when configured) or on an operator command; it never asks again on its
+own (not after a lost link, not after a reboot). A disarm, an arm or a mode change that it did
+not ask for, or stick input beyond the dead band, puts it in ``HELD`` until an operator
+``engage`` (or ``resume``). It flies only in the vehicle modes its output kind is valid in.
 """
 
 from __future__ import annotations
 
-import enum
 from dataclasses import dataclass
-from typing import Protocol
+from typing import ClassVar, Protocol
 
 import numpy as np
 from numpy.typing import NDArray
 
+from autopilot.ardusub.modes import ardusub_mode_name
 from autopilot.core.mission import Mission
 from autopilot.core.modes import Mode, ModeInputs, ModeMachine, ModeTransition
 from autopilot.core.output import OutputModel, Setpoint
@@ -39,7 +47,7 @@ from autopilot.state import Command, Estimate, NonFiniteInputError, Reference
 
 Array = NDArray[np.float64]
 
-COMMANDS = ("pause", "resume", "clear_geofence", "arm", "disarm")
+COMMANDS = ("pause", "resume", "engage", "clear_geofence", "arm", "disarm")
 """The operator commands :meth:`Autopilot.command` understands."""
 
 
@@ -63,11 +71,13 @@ class Health:
     """The link's health for one cycle, measured by the caller on its own (local) clock, in s.
 
     ``last_state_local`` is when the last state measurement was accepted (None: never);
-    ``link_alive`` whether the vehicle's heartbeat is recent. Offline, :meth:`ideal` at t."""
+    ``link_alive`` whether the vehicle's heartbeat is recent; ``rates_ok`` whether every stream the
+    estimator needs arrives at its minimum rate. Offline, :meth:`ideal` at t."""
 
     local_now: float
     last_state_local: float | None
     link_alive: bool = True
+    rates_ok: bool = True
 
     @classmethod
     def ideal(cls, t: float) -> Health:
@@ -75,11 +85,49 @@ class Health:
         return cls(t, t, True)
 
 
-class VehicleRequest(enum.Enum):
-    """Something the core asks the caller to send to the vehicle."""
+@dataclass(frozen=True)
+class VehicleRequest:
+    """Something the core asks the caller to send to the vehicle: ``arm``, ``disarm`` or
+    ``set_mode`` (``mode``: the ArduSub custom_mode). ``ARM`` and ``DISARM`` are the two
+    constants; compare with ``is``."""
 
-    ARM = "arm"
-    DISARM = "disarm"
+    action: str
+    mode: int | None = None
+
+    ARM: ClassVar[VehicleRequest]
+    DISARM: ClassVar[VehicleRequest]
+
+    @classmethod
+    def set_mode(cls, mode: int) -> VehicleRequest:
+        """Ask for the flight mode ``mode``."""
+        return cls("set_mode", int(mode))
+
+
+VehicleRequest.ARM = VehicleRequest("arm")
+VehicleRequest.DISARM = VehicleRequest("disarm")
+
+
+@dataclass(frozen=True)
+class Authority:
+    """What the core may ask of the vehicle, and what counts as the pilot taking over.
+
+    ``arm_at_start``: arm once at start (config ``output.arm``); ``start_mode``: the flight mode to
+    ask for at start (None: leave it); ``stick_dead_band``: a pilot stick beyond this fraction of
+    full deflection takes over; ``expect_heartbeats``: how many vehicle heartbeats a requested
+    arm, disarm or mode change may take to show before a later change counts as the pilot's."""
+
+    arm_at_start: bool = False
+    start_mode: int | None = None
+    stick_dead_band: float = 0.05
+    expect_heartbeats: int = 5
+
+
+class _Expected:
+    """A requested vehicle change not yet seen in a heartbeat (it expires after ``left`` beats)."""
+
+    def __init__(self, value: object, left: int) -> None:
+        self.value = value
+        self.left = left
 
 
 @dataclass(frozen=True)
@@ -134,16 +182,23 @@ class Autopilot:
     """
 
     def __init__(self, controller: Controller, mission: Mission, output: OutputModel,
-                 estimator: StateEstimator | None = None, watchdog: Watchdog | None = None) -> None:
+                 estimator: StateEstimator | None = None, watchdog: Watchdog | None = None,
+                 authority: Authority | None = None) -> None:
         self.controller = controller
         self.mission = mission
         self.output = output
         self.estimator = estimator
         self.watchdog = watchdog if watchdog is not None else Watchdog()
+        self.authority = authority if authority is not None else Authority()
         self.modes = ModeMachine()
         self._observed: Estimate | None = None
         self._armed = False
+        self._vehicle_mode: int | None = None
         self._vehicle_seen = False
+        self._hold: str | None = None
+        self._armed_by_us = False
+        self._expect_armed: _Expected | None = None
+        self._expect_mode: _Expected | None = None
         self._paused = False
         self._rebooted = False
         self._stopped = False
@@ -163,6 +218,34 @@ class Autopilot:
         """The operator's pause is in force."""
         return self._paused
 
+    @property
+    def hold_reason(self) -> str | None:
+        """Why the pilot holds the autopilot (None: not held)."""
+        return self._hold
+
+    def start_requests(self) -> list[VehicleRequest]:
+        """What to send once at start (the configured mode, then arm), and expect to see."""
+        out: list[VehicleRequest] = []
+        if self.authority.start_mode is not None:
+            out.append(self._request(VehicleRequest.set_mode(self.authority.start_mode)))
+        if self.authority.arm_at_start:
+            out.append(self._request(VehicleRequest.ARM))
+        return out
+
+    def _request(self, request: VehicleRequest) -> VehicleRequest:
+        beats = self.authority.expect_heartbeats
+        if request.action == "set_mode":
+            self._expect_mode = _Expected(request.mode, beats)
+        else:
+            armed = request is VehicleRequest.ARM
+            self._expect_armed = _Expected(armed, beats)
+            self._armed_by_us = armed
+        return request
+
+    def _take_over(self, why: str) -> None:
+        if self._hold is None:
+            self._hold = why
+
     def add_measurement(self, measurement: Measurement) -> Outcome:
         """Fuse one measurement into the estimator (the outcome says whether it was used)."""
         if self.estimator is None:
@@ -174,15 +257,61 @@ class Autopilot:
         velocity; arrays may carry a leading vehicle axis)."""
         self._observed = estimate
 
-    def observe_vehicle(self, armed: bool) -> None:
-        """The vehicle's latest HEARTBEAT said it is (dis)armed."""
+    def observe_vehicle(self, armed: bool, mode: int | None = None) -> None:
+        """The vehicle's latest HEARTBEAT: (dis)armed, in flight mode ``mode`` (custom_mode).
+
+        A change the core did not ask for is the pilot's: it holds (see :class:`Authority`)."""
+        armed = bool(armed)
+        first = not self._vehicle_seen
         self._vehicle_seen = True
-        self._armed = bool(armed)
+        exp = self._expect_armed
+        if exp is not None and exp.value == armed:
+            self._expect_armed = None
+        elif first:
+            if armed and not self._armed_by_us:
+                self._take_over("the vehicle was armed before the autopilot asked")
+        elif armed != self._armed:
+            if armed:
+                self._take_over("armed by someone else")
+            else:
+                self._take_over("disarmed by the pilot")
+            self._armed_by_us = False
+        if exp is not None and self._expect_armed is exp:
+            exp.left -= 1
+            if exp.left <= 0:
+                self._expect_armed = None
+        self._armed = armed
+        if mode is not None:
+            mexp = self._expect_mode
+            if mexp is not None and mexp.value == mode:
+                self._expect_mode = None
+            elif self._vehicle_mode is not None and mode != self._vehicle_mode:
+                self._take_over(f"flight mode changed to {ardusub_mode_name(mode)} by the pilot")
+            if mexp is not None and self._expect_mode is mexp:
+                mexp.left -= 1
+                if mexp.left <= 0:
+                    self._expect_mode = None
+            self._vehicle_mode = int(mode)
+
+    def observe_pilot_input(self, sticks: tuple[float, ...]) -> bool:
+        """A pilot's stick values (normalised, -1..1; throttle centred at 0) seen on their way to
+        the vehicle. Beyond the dead band the pilot takes over; returns True if they did."""
+        if max((abs(float(v)) for v in sticks), default=0.0) > self.authority.stick_dead_band:
+            self._take_over("pilot stick input")
+            return True
+        return False
 
     def vehicle_rebooted(self) -> None:
         """The vehicle restarted (its clock ran backwards): the estimate and mission start anew."""
         self._rebooted = True
         self._observed = None
+        # A restarted vehicle comes back disarmed: its next heartbeat is a new baseline, not the
+        # pilot's doing; and nothing the core asked for before the restart is expected any more.
+        self._vehicle_seen = False
+        self._armed_by_us = False
+        self._expect_armed = None
+        self._expect_mode = None
+        self._vehicle_mode = None
         if self.estimator is not None:
             self.estimator.reset()
         self.mission.reset()
@@ -191,15 +320,19 @@ class Autopilot:
         """An operator command (``COMMANDS``); an unknown one is rejected, never raised."""
         if name == "pause":
             self._paused = True
-        elif name == "resume":
+        elif name in ("resume", "engage"):
             self._paused = False
+            if self._hold is not None:
+                released = self._hold
+                self._hold = None
+                return CommandReply(name, True, f"accepted: released from hold ({released})")
         elif name == "clear_geofence":
             self.watchdog.clear_geofence()
         elif name in ("arm", "disarm"):
             if not self._vehicle_seen:
                 return CommandReply(name, False, "rejected: no vehicle yet")
             return CommandReply(name, True, "accepted",
-                                VehicleRequest.ARM if name == "arm" else VehicleRequest.DISARM)
+                                self._request(VehicleRequest.ARM if name == "arm" else VehicleRequest.DISARM))
         else:
             return CommandReply(name, False, "rejected: unknown command")
         return CommandReply(name, True, "accepted")
@@ -231,10 +364,17 @@ class Autopilot:
         failsafe = self.watchdog.evaluate(
             local_now=h.local_now, last_state_local=h.last_state_local,
             estimate_valid=est is not None, output_finite=self._output_finite,
-            position=position, link_alive=h.link_alive)
+            position=position, link_alive=h.link_alive, rates_ok=h.rates_ok)
+        valid = self.output.valid_modes
+        mode_ok = valid is None or self._vehicle_mode is None or self._vehicle_mode in valid
+        detail = self._hold or ""
+        if self._hold is None and not mode_ok and valid is not None and self._vehicle_mode is not None:
+            detail = (f"vehicle in {ardusub_mode_name(self._vehicle_mode)}: {self.output.kind} flies in "
+                      f"{', '.join(sorted(ardusub_mode_name(m) for m in valid))} only")
         transition = self.modes.step(ModeInputs(
             estimate_valid=est is not None, failsafe=self.watchdog.tripped, armed=self._armed,
-            paused=self._paused, rebooted=self._rebooted, stopped=self._stopped))
+            paused=self._paused, held=self._hold is not None, vehicle_mode_ok=mode_ok,
+            rebooted=self._rebooted, stopped=self._stopped, detail=detail))
         self._rebooted = False
         mode = self.modes.mode
         if transition is not None and transition.engage and est is not None:

@@ -10,6 +10,9 @@ Modes:
 - ``READY``: the estimate is valid and every watchdog cause is clear, but the vehicle is not
   armed: neutral output.
 - ``ENGAGED``: the law flies the mission; the only mode that sends a non-neutral setpoint.
+- ``HELD``: the pilot acted (a disarm, an arm or a mode change the autopilot did not ask for, or
+  stick input): neutral output, and held until an operator ``engage`` (or ``resume``). The pilot
+  has authority: the autopilot steps back and says why.
 - ``PAUSED``: the operator paused: neutral output until ``resume``.
 - ``FAILSAFE``: a watchdog cause (``autopilot.core.safety``) is active after the machine had
   been clear once: neutral output until every cause is gone.
@@ -25,12 +28,15 @@ condition (ModeInputs)                      next mode
 ``failsafe`` and the machine was clear once ``FAILSAFE``
 ``failsafe`` (never clear yet) or not       ``WAITING``
 ``estimate_valid``
+``held``                                    ``HELD`` (the reason: what the pilot did)
 ``paused``                                  ``PAUSED``
 not ``armed``                               ``READY``
+not ``vehicle_mode_ok``                     ``READY`` (the output kind does not fly in the
+                                            vehicle's mode; the reason names both)
 otherwise                                   ``ENGAGED``
 ==========================================  ==============================================
 
-"Clear once" means the machine has been in ``READY``, ``ENGAGED`` or ``PAUSED``: the causes
+"Clear once" means the machine has been in ``READY``, ``ENGAGED``, ``HELD`` or ``PAUSED``: the causes
 active while waiting for the first state at start-up (stale state, invalid estimate) are a
 wait, not a trip. A vehicle reboot starts the wait again. Entering ``ENGAGED`` resets the law
 (soft start again) and, on the first engage of a mission, starts the mission; the transition
@@ -49,6 +55,7 @@ class Mode(enum.Enum):
     WAITING = "waiting"
     READY = "ready"
     ENGAGED = "engaged"
+    HELD = "held"
     PAUSED = "paused"
     FAILSAFE = "failsafe"
     STOPPED = "stopped"
@@ -62,6 +69,9 @@ class ModeInputs:
     - ``failsafe``: some watchdog cause is active (``Watchdog.tripped``);
     - ``armed``: the vehicle reports itself armed (HEARTBEAT base_mode; offline: True);
     - ``paused``: the operator's pause is in force;
+    - ``held``: the pilot took over (``detail`` says how) and no operator ``engage`` came since;
+    - ``vehicle_mode_ok``: the vehicle's flight mode is one the output kind flies in (``detail``
+      says why not);
     - ``rebooted``: the vehicle restarted since the previous cycle;
     - ``stopped``: the autopilot is being stopped.
     """
@@ -70,8 +80,11 @@ class ModeInputs:
     failsafe: bool = False
     armed: bool = True
     paused: bool = False
+    held: bool = False
+    vehicle_mode_ok: bool = True
     rebooted: bool = False
     stopped: bool = False
+    detail: str = ""
 
 
 @dataclass(frozen=True)
@@ -93,7 +106,7 @@ class ModeTransition:
         return self.source is Mode.ENGAGED
 
 
-_CLEAR_MODES = frozenset({Mode.READY, Mode.ENGAGED, Mode.PAUSED})
+_CLEAR_MODES = frozenset({Mode.READY, Mode.ENGAGED, Mode.HELD, Mode.PAUSED})
 
 
 class ModeMachine:
@@ -115,10 +128,14 @@ class ModeMachine:
             return Mode.WAITING, "waiting for state"
         if not inputs.estimate_valid:
             return Mode.WAITING, "no valid estimate"
+        if inputs.held:
+            return Mode.HELD, inputs.detail or "held by the pilot"
         if inputs.paused:
             return Mode.PAUSED, "paused by operator"
         if not inputs.armed:
             return Mode.READY, "vehicle disarmed"
+        if not inputs.vehicle_mode_ok:
+            return Mode.READY, inputs.detail or "the vehicle's mode is not one the output flies in"
         return Mode.ENGAGED, "armed, estimate valid, no failsafe"
 
     def step(self, inputs: ModeInputs) -> ModeTransition | None:

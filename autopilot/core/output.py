@@ -230,6 +230,8 @@ class OutputModel(Protocol):
     anti-windup and the estimator's process input)."""
 
     kind: str
+    valid_modes: frozenset[int] | None
+    """The vehicle flight modes (ArduSub custom_mode) the output means what it says in; None: any."""
 
     def command(self, command: Command) -> Setpoint:
         """The setpoint for the law's ``command`` (its wrench ``tau``, body FRD N, N, N m, and its
@@ -247,6 +249,7 @@ class IdealActuator:
     No message, no thrusters; works on a batch (``tau`` of shape ``(..., 3)``)."""
 
     kind = "ideal"
+    valid_modes: frozenset[int] | None = None
 
     def __init__(self) -> None:
         zero = np.zeros(3)
@@ -271,6 +274,8 @@ class AllocatedOutput:
         self.allocator = allocator
         self.stage = stage
         self.kind = kind
+        modes = outputs.VALID_MODES.get(kind)
+        self.valid_modes: frozenset[int] | None = None if modes is None else frozenset(int(m) for m in modes)
 
     def command(self, command: Command) -> Setpoint:
         """Allocate the law's wrench and express it as the stage's message; ``achieved_tau`` is

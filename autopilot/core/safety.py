@@ -2,7 +2,8 @@
 
 Causes (``FailsafeCause``): no fresh state for ``state_timeout`` s of local time, an estimator
 that is not valid, a controller output that is not finite, the vehicle outside the geofence, its
-link lost. (A disarmed vehicle is not a cause here: the service itself sends neutral thrust.)
+link lost, a measurement stream below the rate the estimator needs (the caller measures the
+rates: ``rates_ok``). A disarmed vehicle is not a cause: the mode machine handles it.
 Each cause clears when its condition is gone, except the geofence, which latches until
 ``clear_geofence()`` is called (on command). Pure: times are passed in; no clock is read here.
 """
@@ -23,6 +24,7 @@ class FailsafeCause(enum.Enum):
     OUTPUT_NOT_FINITE = "output_not_finite"
     GEOFENCE = "geofence"
     LINK_LOST = "link_lost"
+    MEASUREMENT_RATE_LOW = "measurement_rate_low"
 
 
 @dataclass(frozen=True)
@@ -81,7 +83,7 @@ class Watchdog:
 
     def evaluate(self, *, local_now: float, last_state_local: float | None, estimate_valid: bool,
                  output_finite: bool, position: tuple[float, float] | None,
-                 link_alive: bool = True) -> Transition | None:
+                 link_alive: bool = True, rates_ok: bool = True) -> Transition | None:
         """Update the state for this cycle; return the Transition if anything changed.
 
         ``local_now`` and ``last_state_local`` are local monotonic times (s) passed in by the
@@ -95,6 +97,8 @@ class Watchdog:
             causes.add(FailsafeCause.OUTPUT_NOT_FINITE)
         if not link_alive:
             causes.add(FailsafeCause.LINK_LOST)
+        if not rates_ok:
+            causes.add(FailsafeCause.MEASUREMENT_RATE_LOW)
         if position is not None and not self.geofence.contains(*position):
             self._geofence_latched = True
         if self._geofence_latched:

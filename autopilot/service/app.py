@@ -29,7 +29,7 @@ from pathlib import Path
 import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
-from autopilot.core.autopilot import Autopilot, Health, StepResult, VehicleRequest
+from autopilot.core.autopilot import Autopilot, Health, StepResult
 from autopilot.core.modes import Mode
 from autopilot.link.decode import VehicleStatus
 from autopilot.link.tlog import TlogWriter
@@ -138,7 +138,7 @@ class CompanionService:
         t = self._vehicle_time(time.monotonic())
         reply = self.core.command(command)
         if reply.request is not None:
-            self.session.arm(reply.request is VehicleRequest.ARM)
+            self.session.request(reply.request)
         log.warning("operator command %s: %s", command, reply.detail)
         self.session.statustext(f"UUV-AP {command}: {reply.detail}"[:50], mavlink2.MAV_SEVERITY_NOTICE)
         self.reporter.event(t, "command", command, reply.detail)
@@ -296,7 +296,7 @@ class CompanionService:
             self.session.send(neutral.message)
             await asyncio.sleep(0.02)
         if self.config.output.disarm_on_exit and self.session.vehicle is not None:
-            self.session.arm(False)
+            self.session.disarm()
             await asyncio.sleep(0.05)
         self.reporter.status(self.status(t))
         self._close()

@@ -18,7 +18,8 @@ from collections.abc import Callable
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
-from autopilot.core.autopilot import Autopilot
+from autopilot.ardusub.modes import ArduSubMode
+from autopilot.core.autopilot import Autopilot, VehicleRequest
 from autopilot.estimation import Outcome
 from autopilot.link import commands
 from autopilot.link.decode import VehicleStatus, decode_heartbeat, decode_measurements
@@ -54,6 +55,7 @@ class VehicleSession:
                                          "reconnects": 0, "acks": 0, "nacks": 0}
         self._last_stream_request = -math.inf
         self._clock_reboots_seen = 0
+        self._started = False
 
     async def open(self, recorder: TlogWriter | None) -> None:
         """Open the MAVLink endpoint (OSError if it cannot be)."""
@@ -76,7 +78,8 @@ class VehicleSession:
             if status is not None:
                 self.vehicle = status
                 self.last_heartbeat = now
-                self.core.observe_vehicle(status.armed)
+                mode = status.custom_mode if status.custom_mode >= 0 else None
+                self.core.observe_vehicle(status.armed, mode)
             return
         if mtype == "COMMAND_ACK":
             self.counters["acks" if msg.result == mavlink2.MAV_RESULT_ACCEPTED else "nacks"] += 1
@@ -124,20 +127,31 @@ class VehicleSession:
         """Our own heartbeat (onboard controller)."""
         self.send(commands.heartbeat())
 
-    def arm(self, armed: bool) -> None:
-        """COMMAND_LONG arm or disarm."""
+    def disarm(self) -> None:
+        """COMMAND_LONG disarm (on exit, when configured)."""
         ts, tc = self.target()
-        self.send(commands.arm_disarm(ts, tc, armed))
+        self.send(commands.arm_disarm(ts, tc, False))
+
+    def request(self, request: VehicleRequest) -> None:
+        """Send what the core asked for: arm, disarm or a flight mode."""
+        ts, tc = self.target()
+        if request.action == "set_mode" and request.mode is not None:
+            self.send(commands.set_mode(ts, tc, ArduSubMode(request.mode)))
+        else:
+            self.send(commands.arm_disarm(ts, tc, request is VehicleRequest.ARM))
 
     def configure_vehicle(self, now: float) -> None:
-        """Request the streams we need, set the mode and arm (at start and after a reconnect)."""
+        """Request the streams we need (at start, after a reconnect, when the state stops). The
+        first time only, also what the core asks for at start (the configured mode and arm):
+        the service never arms or changes mode again on its own."""
         ts, tc = self.target()
         for name, rate in self.config.streams.items():
             self.send(commands.request_message_interval(ts, tc, name, rate))
         self._last_stream_request = now
-        self.send(commands.set_mode(ts, tc, self.config.output.mode))
-        if self.config.output.arm:
-            self.send(commands.arm_disarm(ts, tc, True))
+        if not self._started:
+            self._started = True
+            for request in self.core.start_requests():
+                self.request(request)
 
     # -- life cycle ----------------------------------------------------------------------------
 

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from autopilot.allocation import load_allocator
 from autopilot.control.registry import build_controller
-from autopilot.core.autopilot import Autopilot
+from autopilot.core.autopilot import Authority, Autopilot
 from autopilot.core.mission import Mission
 from autopilot.core.output import build_output_model
 from autopilot.core.safety import Watchdog
@@ -30,4 +30,5 @@ def build_autopilot(config: ServiceConfig) -> Autopilot:
         output=output,
         estimator=StateEstimator(model, config.estimator),
         watchdog=Watchdog(config.state_timeout, config.geofence),
+        authority=Authority(arm_at_start=config.output.arm, start_mode=int(config.output.mode)),
     )
