@@ -6,12 +6,14 @@ real client session sending the commands; no vehicle is needed for these command
 
 from __future__ import annotations
 
+import queue
 import time
 
 import pytest
 from conftest import connect_subscriber, free_tcp_port, free_udp_port, service_config
 
 from autopilot.service.app import Phase
+from autopilot.telemetry.schema import EventSample
 from autopilot.telemetry.view import send_command
 
 
@@ -41,9 +43,24 @@ def test_commands_are_answered_and_applied(run_service) -> None:
         # A malformed command is counted, not applied, and the service keeps answering.
         sub.session.put(sub.keys.command, b'{"schema": 1, "command": "self_destruct"}')
         sub.session.put(sub.keys.command, b"\xff\x00 not json")
-        time.sleep(0.3)
+        sub.session.put(sub.keys.command, b'{"schema": 7, "command": "pause"}')
+        # ...and each is answered: a "command" event saying why it was refused
+        answers = []
+        deadline = time.monotonic() + 5.0
+        while len(answers) < 3 and time.monotonic() < deadline:
+            try:
+                rec = sub.records.get(timeout=0.1).record
+            except queue.Empty:
+                continue
+            if isinstance(rec, EventSample) and rec.event == "command" and rec.cause == "invalid":
+                answers.append(rec.detail)
+        assert len(answers) == 3, answers
+        assert all(a.startswith("rejected: ") for a in answers)
+        assert any("unknown command 'self_destruct'" in a for a in answers)
+        assert any("not JSON" in a for a in answers)
         assert service.telemetry is not None
-        assert service.telemetry.counters.bad_commands == 2
+        assert service.telemetry.counters.bad_commands == 3
+        assert not service.paused  # the schema-7 pause was not obeyed
         assert send_command(sub, "pause") == 0
     finally:
         if sub is not None:

@@ -63,7 +63,8 @@ class CompanionService:
         self.run_dir = run_dir
         self.stats = LoopStats()
         self.session = VehicleSession(config, self.core, self.clock)
-        self.reporter = Reporter(config, self.session.statustext, on_command=self._command_threadsafe)
+        self.reporter = Reporter(config, self.session.statustext, on_command=self._command_threadsafe,
+                                 on_bad_command=self._bad_command_threadsafe)
         self.scheduler = ControlScheduler(self.clock, self.period, self.stats)
         self._loop: asyncio.AbstractEventLoop | None = None
         self._stop = asyncio.Event()
@@ -131,6 +132,15 @@ class CompanionService:
         """Zenoh thread: hop to the event loop (never touch the service from here)."""
         if self._loop is not None:
             self._loop.call_soon_threadsafe(self.handle_command, command)
+
+    def _bad_command_threadsafe(self, reason: str) -> None:
+        """Zenoh thread: a command that could not be read; answered on the event loop."""
+        if self._loop is not None:
+            self._loop.call_soon_threadsafe(self.reject_command, reason)
+
+    def reject_command(self, reason: str) -> None:
+        """Answer a command that could not be read (not JSON, another schema, unknown name)."""
+        self.reporter.event(self._vehicle_time(time.monotonic()), "command", "invalid", f"rejected: {reason}")
 
     def handle_command(self, command: str) -> bool:
         """An operator command (``<prefix>/command`` on Zenoh, see docs/telemetry.md): the core
@@ -209,7 +219,7 @@ class CompanionService:
             vehicle_mode=vehicle.mode_name if vehicle else "",
             armed=bool(vehicle and vehicle.armed),
             failsafe=tuple(sorted(c.value for c in core.watchdog.active)),
-            counters=counters, loop=loop)
+            counters=counters, loop=loop, hold=core.hold_reason or "")
 
     # -- tasks -------------------------------------------------------------------------------
 

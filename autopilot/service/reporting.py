@@ -42,10 +42,12 @@ class Reporter:
     """Telemetry and recorders of one service. ``statustext(text, severity)`` sends on MAVLink."""
 
     def __init__(self, config: ServiceConfig, statustext: StatusText,
-                 on_command: Callable[[str], None] | None = None) -> None:
+                 on_command: Callable[[str], None] | None = None,
+                 on_bad_command: Callable[[str], None] | None = None) -> None:
         self.config = config
         self.statustext = statustext
-        self.telemetry = (TelemetryPublisher(config.telemetry, on_command=on_command)
+        self.telemetry = (TelemetryPublisher(config.telemetry, on_command=on_command,
+                                             on_bad_command=on_bad_command)
                           if config.telemetry.enabled else None)
         self.tlog: TlogWriter | None = None
         self.cycle_log: CycleLog | None = None
@@ -101,11 +103,18 @@ class Reporter:
             self.event(t, "failsafe_clear", cause.value)
 
     def mode(self, tr: ModeTransition, t: float, detail: str) -> None:
-        """A change of the core's mode: log and an event (``mode``, the new mode, the reason)."""
+        """A change of the core's mode: log and an event (``mode``, the new mode, the reason);
+        stepping back (leaving ``engaged``, or held by the pilot) also on STATUSTEXT."""
         if tr.engage:
             log.info("engaged %s, at t=%.2f s", detail, t)
         else:
             log.info("mode %s -> %s at t=%.2f s: %s", tr.source.value, tr.target.value, t, tr.reason)
+        if tr.target is Mode.HELD:
+            log.warning("held by the pilot: %s; send engage to fly again", tr.reason)
+        if tr.disengage or tr.target is Mode.HELD:
+            severity = (mavlink2.MAV_SEVERITY_WARNING if tr.target is Mode.HELD
+                        else mavlink2.MAV_SEVERITY_NOTICE)
+            self.statustext(f"UUV-AP {tr.target.value}: {tr.reason}"[:50], severity)
         self.event(t, "mode", tr.target.value, tr.reason)
 
     def cycle(self, result: StepResult, lateness: float, compute: float) -> None:

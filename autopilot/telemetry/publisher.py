@@ -155,7 +155,8 @@ class TelemetryPublisher:
     :meth:`close` (or a ``with`` block)."""
 
     def __init__(self, settings: TelemetrySettings,
-                 on_command: Callable[[str], None] | None = None) -> None:
+                 on_command: Callable[[str], None] | None = None,
+                 on_bad_command: Callable[[str], None] | None = None) -> None:
         self.settings = settings
         self.keys = TelemetryKeys(settings.prefix)
         self.counters = PublisherCounters()
@@ -169,6 +170,7 @@ class TelemetryPublisher:
         self._session: Any = None
         self._latest: dict[str, tuple[bytes, str]] = {}
         self._on_command = on_command
+        self._on_bad_command = on_bad_command
         self.error: str | None = None if settings.enabled else "telemetry disabled by config"
 
     # ----------------------------------------------------------------- caller side (never blocks)
@@ -286,7 +288,15 @@ class TelemetryPublisher:
             command = decode_command(sample.payload.to_bytes())
         except SchemaError as exc:
             self.counters.bad_commands += 1
-            log.warning("telemetry: bad command on %s: %s", self.keys.command, exc)
+            reason = str(exc)
+            if len(reason) > 200:
+                reason = reason[:200] + "..."
+            log.warning("telemetry: bad command on %s: %s", self.keys.command, reason)
+            if self._on_bad_command is not None:
+                try:
+                    self._on_bad_command(reason)
+                except Exception:
+                    log.exception("telemetry: bad-command handler failed")
             return
         self.counters.commands += 1
         try:

@@ -69,6 +69,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from autopilot.core.autopilot import COMMANDS as CORE_COMMANDS
+
 SCHEMA_VERSION = 1
 DEFAULT_PREFIX = "uuv/bluerov2"
 
@@ -180,6 +182,8 @@ class StatusSample:
     failsafe: tuple[str, ...] = ()
     counters: Mapping[str, int] = field(default_factory=dict)
     loop: Mapping[str, float] = field(default_factory=dict)
+    hold: str = ""
+    """Why the pilot holds the autopilot (mode ``held``), else empty."""
 
 
 @dataclass(frozen=True)
@@ -251,7 +255,8 @@ def state_to_binary(s: StateSample) -> bytes:
     return b"".join(parts)
 
 
-COMMANDS = ("clear_geofence", "pause", "resume", "arm", "disarm")
+COMMANDS = CORE_COMMANDS
+"""The operator commands (the core decides them: ``autopilot.core.autopilot.COMMANDS``)."""
 
 
 def encode_command(command: str) -> bytes:
@@ -378,7 +383,7 @@ def encode_status(s: StatusSample) -> bytes:
                    "mode": s.mode, "vehicle_mode": s.vehicle_mode, "armed": bool(s.armed),
                    "failsafe": list(s.failsafe),
                    "counters": {k: int(v) for k, v in s.counters.items()},
-                   "loop": {k: _json_float(v) for k, v in s.loop.items()}})
+                   "loop": {k: _json_float(v) for k, v in s.loop.items()}, "hold": s.hold})
 
 
 def decode_status(payload: bytes | bytearray | memoryview) -> StatusSample:
@@ -393,7 +398,7 @@ def decode_status(payload: bytes | bytearray | memoryview) -> StatusSample:
                         str(obj.get("vehicle_mode", "")), bool(obj.get("armed", False)),
                         tuple(str(f) for f in failsafe),
                         {str(k): _int(counters, k) for k in counters},
-                        {str(k): _number(loop, k) for k in loop})
+                        {str(k): _number(loop, k) for k in loop}, str(obj.get("hold", "")))
 
 
 def encode_event(e: EventSample) -> bytes:

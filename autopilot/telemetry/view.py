@@ -224,7 +224,7 @@ def send_command(subscriber: TelemetrySubscriber, command: str, timeout: float =
         rec = item.record
         if isinstance(rec, EventSample) and rec.event == "command" and rec.cause == command:
             print(f"{command}: {rec.detail}")
-            return 0 if rec.detail == "accepted" else 1
+            return 0 if rec.detail.startswith("accepted") else 1
     print(f"{command}: no answer from the service in {timeout:g} s", file=sys.stderr)
     return 1
 
