@@ -241,8 +241,9 @@ def test_short_cli_run_writes_the_documented_json_layout(short_cli) -> None:
     proc, json_path, _ = short_cli
     assert proc.returncode == 0, proc.stderr
     data = json.loads(json_path.read_text())
-    assert set(data) == {"runs", "config", "claim_runs"}
+    assert set(data) == {"runs", "config", "claim_runs", "actuated_runs"}
     assert list(data["runs"]) == ALL_NAMES
+    assert len(data["actuated_runs"]) == 10  # every law on both paths, through the thrusters
     assert list(data["claim_runs"]) == [s.name for s in claim_runs(StudyConfig(claim_seeds=2))]
     # a claim run equal to a paper run is that run (default gains: vc_dot_source analytic, seed 0)
     twin = data["claim_runs"]["circle-noisy/BB+BSMC/vc_dot=analytic/seed=0"]
@@ -267,11 +268,14 @@ def test_short_cli_run_prints_the_table_and_the_claims(short_cli) -> None:
     proc, _, _ = short_cli
     lines = proc.stdout.splitlines()
     rows = [ln for ln in lines if ln.startswith("| ") and not ln.startswith("| run")]
-    assert [r.split(" | ")[0][2:] for r in rows] == ALL_NAMES
+    names = [r.split(" | ")[0][2:] for r in rows]
+    assert names[:len(ALL_NAMES)] == ALL_NAMES
+    assert all("-actuated/" in n for n in names[len(ALL_NAMES):])
     assert "## Claims of the paper, measured" in proc.stdout
     assert "BB removes CB's speed jump (straight): yes" in proc.stdout
     assert "100%" in proc.stderr   # the progress bar went to stderr, not into the table
     assert "14 runs, plus 24 claim runs (2 seeds 0-1, V_c_dot analytic and filtered)" in proc.stdout
+    assert "plus 10 actuated runs" in proc.stdout and "## Through the thrusters" in proc.stdout
     claims = proc.stdout.split("## Claims of the paper, measured\n", 1)[1].splitlines()
     over_seeds = [ln for ln in claims if "2 seeds 0-1" in ln]
     assert len(over_seeds) == 8, over_seeds

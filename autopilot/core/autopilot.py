@@ -8,7 +8,8 @@ clock, no threads. Everything it decides from is handed to it:
   body FRD velocity, stamped on the vehicle's clock), or, without an estimator, the state itself
   (``observe_state``: the true state of an offline plant, or raw sensor values);
 - vehicle events: ``observe_vehicle(armed, mode)`` (from the HEARTBEAT), ``vehicle_rebooted()``,
-  ``observe_pilot_input(sticks)`` (a ground station's MANUAL_CONTROL seen on its way);
+  ``observe_pilot_input(sticks)`` (a ground station's MANUAL_CONTROL seen on its way),
+  ``observe_topside(alive)`` (the ground station's heartbeat lost or back);
 - operator commands: ``command("pause" | "resume" | "engage" | "clear_geofence" | "arm" |
   "disarm")``;
 - per cycle, ``step(t, dt, health)``: the vehicle time t (s), the period dt (s), and the link's
@@ -196,6 +197,7 @@ class Autopilot:
         self._vehicle_mode: int | None = None
         self._vehicle_seen = False
         self._hold: str | None = None
+        self._topside_lost = False
         self._armed_by_us = False
         self._expect_armed: _Expected | None = None
         self._expect_mode: _Expected | None = None
@@ -301,6 +303,26 @@ class Autopilot:
             return True
         return False
 
+    TOPSIDE_LOST = "ground station lost"
+    """The hold reason of :meth:`observe_topside` (a lost ground station)."""
+
+    def observe_topside(self, alive: bool) -> bool:
+        """The ground station's heartbeat, as the caller watches it (after one was seen): lost
+        puts the core in ``HELD`` (:attr:`TOPSIDE_LOST`, neutral output) and an ``engage`` is
+        refused until it is back; back lifts only the refusal (engaging stays the operator's
+        act). Returns True if this call put the core in hold."""
+        lost = not alive
+        took = lost and not self._topside_lost and self._hold is None
+        self._topside_lost = lost
+        if took:
+            self._take_over(self.TOPSIDE_LOST)
+        return took
+
+    @property
+    def topside_lost(self) -> bool:
+        """The caller reported the ground station lost (and not back since)."""
+        return self._topside_lost
+
     def vehicle_rebooted(self) -> None:
         """The vehicle restarted (its clock ran backwards): the estimate and mission start anew."""
         self._rebooted = True
@@ -321,6 +343,8 @@ class Autopilot:
         if name == "pause":
             self._paused = True
         elif name in ("resume", "engage"):
+            if self._topside_lost:
+                return CommandReply(name, False, f"rejected: {self.TOPSIDE_LOST}")
             self._paused = False
             if self._hold is not None:
                 released = self._hold

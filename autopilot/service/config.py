@@ -20,6 +20,7 @@ from autopilot.core.safety import Geofence
 from autopilot.estimation import EstimatorConfig, load_estimator_config
 from autopilot.guidance import ReferencePath, load_path
 from autopilot.link.transport import LinkSettings
+from autopilot.service.gcs import GCS_TIMEOUT_DEFAULT, LOSS_ACTIONS, GcsSettings, parse_host_port
 from autopilot.telemetry.publisher import TelemetrySettings
 from autopilot.vehicle import VehicleModel, load_vehicle
 
@@ -36,6 +37,7 @@ class OutputConfig:
     mode: ArduSubMode = ArduSubMode.MANUAL
     arm: bool = True
     disarm_on_exit: bool = True
+    pilot_dead_band: float = 0.05
 
 
 @dataclass(frozen=True)
@@ -69,6 +71,7 @@ class ServiceConfig:
     record_cycles: bool
     vehicle_model: VehicleModel
     path: ReferencePath
+    gcs: GcsSettings = GcsSettings()
 
     def model(self) -> VehicleModel:
         """The vehicle model named by ``vehicle`` (loaded once, at validation)."""
@@ -107,6 +110,14 @@ def service_config_from_mapping(data: Mapping[str, Any], source: str) -> Service
     for name in streams:
         if not hasattr(mavlink2, f"MAVLINK_MSG_ID_{name}"):
             raise streams_sec.error(name, "not a MAVLink message name")
+    gcs_listen = mav.take_str("gcs_listen", "")
+    if gcs_listen:
+        try:
+            parse_host_port(gcs_listen)
+        except ValueError as exc:
+            raise mav.error("gcs_listen", str(exc)) from None
+    gcs = GcsSettings(gcs_listen, mav.take_float("gcs_timeout", GCS_TIMEOUT_DEFAULT, min=0.5, max=60.0),
+                      mav.take_str("gcs_loss_action", "neutral", choices=LOSS_ACTIONS))
     link = LinkSettings.from_section(mav)
 
     ctl = root.take_section("control")
@@ -139,7 +150,8 @@ def service_config_from_mapping(data: Mapping[str, Any], source: str) -> Service
                         f"RC channels are 1..{RC_OVERRIDE_CHANNELS}, got {list(channels)}")
     mode_name = out.take_str("mode", "MANUAL", choices=[m.name for m in ArduSubMode])
     output = OutputConfig(kind, gain, channels, ArduSubMode[mode_name], out.take_bool("arm", True),
-                          out.take_bool("disarm_on_exit", True))
+                          out.take_bool("disarm_on_exit", True),
+                          out.take_float("pilot_dead_band", 0.05, min=0.0, max=0.5))
     out.done()
 
     mis = root.take_section("mission")
@@ -180,7 +192,7 @@ def service_config_from_mapping(data: Mapping[str, Any], source: str) -> Service
         mission_frame=mission_frame, state_timeout=state_timeout,
         geofence=Geofence(enabled, x0, x1, y0, y1), telemetry=telemetry,
         recording_dir=recording_dir, record_tlog=record_tlog, record_cycles=record_cycles,
-        vehicle_model=model, path=path,
+        vehicle_model=model, path=path, gcs=gcs,
     )
 
 
