@@ -11,6 +11,9 @@ mavlink:
   # signing: {key_hex: <64 hex digits>}   or   {passphrase: "..."}
   heartbeat_timeout: 30.0         # s to wait for the vehicle's first heartbeat
   link_timeout: 3.0               # s without a vehicle heartbeat = link lost
+  gcs_listen: ""                  # HOST:PORT: route a ground station through the service ("" = off; run --gcs-listen)
+  gcs_timeout: 3.0                # s without the GCS's heartbeat (once seen) = topside lost
+  gcs_loss_action: neutral        # neutral (hold, go quiet so ArduSub's GCS failsafe acts) | continue
   streams:                        # Hz, requested with SET_MESSAGE_INTERVAL
     ATTITUDE: 50
     LOCAL_POSITION_NED: 25
@@ -31,6 +34,7 @@ output:
   mode: MANUAL                    # ArduSub mode set at start
   arm: true                       # arm at start
   disarm_on_exit: true
+  pilot_dead_band: 0.05           # fraction of full stick: a pilot stick beyond it takes control
 
 mission:
   path: paper_circle              # config/paths/<name>.yaml or a file

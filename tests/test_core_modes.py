@@ -164,3 +164,28 @@ def test_same_inputs_same_answers() -> None:
     assert runs[0] == runs[1]
     assert [mode for _, mode in runs[0]] == [Mode.WAITING, Mode.ENGAGED, Mode.FAILSAFE, Mode.ENGAGED,
                                               Mode.READY]
+
+
+@pytest.mark.parametrize("source", [Mode.WAITING, Mode.READY, Mode.ENGAGED, Mode.PAUSED, Mode.FAILSAFE])
+def test_held_by_the_pilot_from_every_mode(source: Mode) -> None:
+    m = machine_in(source)
+    tr = m.step(ModeInputs(estimate_valid=True, armed=True, held=True, detail="disarmed by the pilot"))
+    assert tr is not None and (tr.source, tr.target) == (source, Mode.HELD)
+    assert tr.reason == "disarmed by the pilot"
+
+
+def test_held_outranks_the_watchdog_and_stays_until_released() -> None:
+    m = machine_in(Mode.ENGAGED)
+    m.step(ModeInputs(estimate_valid=True, held=True))
+    assert m.step(ModeInputs(estimate_valid=False, failsafe=True, held=True)) is None
+    assert m.mode is Mode.HELD
+    tr = m.step(FLYING)
+    assert tr is not None and (tr.source, tr.target) == (Mode.HELD, Mode.ENGAGED) and tr.engage
+
+
+def test_a_vehicle_in_the_wrong_mode_is_ready_not_engaged() -> None:
+    m = machine_in(Mode.ENGAGED)
+    tr = m.step(ModeInputs(estimate_valid=True, armed=True, vehicle_mode_ok=False,
+                           detail="vehicle in STABILIZE"))
+    assert tr is not None and (tr.source, tr.target) == (Mode.ENGAGED, Mode.READY)
+    assert tr.reason == "vehicle in STABILIZE" and tr.disengage

@@ -25,10 +25,10 @@ condition (ModeInputs)                      next mode
 ==========================================  ==============================================
 ``stopped``                                 ``STOPPED`` (absorbing: no way out)
 ``rebooted``                                ``WAITING`` (the estimate and mission restart)
+``held``                                    ``HELD`` (the reason: what the pilot did)
 ``failsafe`` and the machine was clear once ``FAILSAFE``
 ``failsafe`` (never clear yet) or not       ``WAITING``
 ``estimate_valid``
-``held``                                    ``HELD`` (the reason: what the pilot did)
 ``paused``                                  ``PAUSED``
 not ``armed``                               ``READY``
 not ``vehicle_mode_ok``                     ``READY`` (the output kind does not fly in the
@@ -36,6 +36,8 @@ not ``vehicle_mode_ok``                     ``READY`` (the output kind does not 
 otherwise                                   ``ENGAGED``
 ==========================================  ==============================================
 
+The pilot's hold outranks the watchdog: a held autopilot flies nothing whatever the causes, and
+saying "held" tells the operator what to do (``engage``); the causes are still reported.
 "Clear once" means the machine has been in ``READY``, ``ENGAGED``, ``HELD`` or ``PAUSED``: the causes
 active while waiting for the first state at start-up (stale state, invalid estimate) are a
 wait, not a trip. A vehicle reboot starts the wait again. Entering ``ENGAGED`` resets the law
@@ -122,14 +124,14 @@ class ModeMachine:
             return Mode.STOPPED, "stopped"
         if inputs.rebooted:
             return Mode.WAITING, "vehicle rebooted"
+        if inputs.held:
+            return Mode.HELD, inputs.detail or "held by the pilot"
         if inputs.failsafe:
             if self.was_clear:
                 return Mode.FAILSAFE, "failsafe"
             return Mode.WAITING, "waiting for state"
         if not inputs.estimate_valid:
             return Mode.WAITING, "no valid estimate"
-        if inputs.held:
-            return Mode.HELD, inputs.detail or "held by the pilot"
         if inputs.paused:
             return Mode.PAUSED, "paused by operator"
         if not inputs.armed:

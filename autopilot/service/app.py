@@ -36,6 +36,7 @@ from autopilot.link.tlog import TlogWriter
 from autopilot.link.transport import MavlinkEndpoint
 from autopilot.service.config import ServiceConfig
 from autopilot.service.cycle_log import CycleLog
+from autopilot.service.gcs import GcsLink, build_gcs_link
 from autopilot.service.reporting import CYCLE_COLUMNS, Reporter
 from autopilot.service.scheduler import ControlScheduler, LoopStats
 from autopilot.service.session import CLOCK_MESSAGES, VehicleSession
@@ -69,6 +70,7 @@ class CompanionService:
         self._loop: asyncio.AbstractEventLoop | None = None
         self._stop = asyncio.Event()
         self.last_result: StepResult | None = None
+        self.gcs: GcsLink | None = build_gcs_link(self)
 
     # -- what the parts know, for callers and tests ------------------------------------------
 
@@ -166,6 +168,8 @@ class CompanionService:
         c0 = time.perf_counter()
         session = self.session
         health = Health(local_now, session.last_state, session.link_alive(local_now))
+        if self.gcs is not None:
+            self.gcs.supervise(local_now)
         result = self.core.step(t, dt or self.period, health)
         if result.estimate_error is not None:
             log.error("estimate failed: %s", result.estimate_error)
@@ -179,7 +183,8 @@ class CompanionService:
                                f"{self.core.controller.name} on {self.config.mission_path} "
                                f"({self.config.mission_frame}), mission time "
                                f"{mission.mission_time(t) if mission.engaged else 0.0:.2f} s")
-        session.send(result.setpoint.message)
+        if self.gcs is None or self.gcs.may_send_setpoint(local_now, result.engaged):
+            session.send(result.setpoint.message)
         self.last_result = result
         compute = time.perf_counter() - c0
         self.stats.cycles += 1
@@ -225,7 +230,8 @@ class CompanionService:
 
     async def _heartbeat_task(self) -> None:
         while not self._stop.is_set():
-            self.session.heartbeat()
+            if self.gcs is None or not self.gcs.quiet:  # a quiet service lets ArduSub see a lost GCS
+                self.session.heartbeat()
             await self._sleep(1.0)
 
     async def _supervisor_task(self) -> None:
@@ -267,6 +273,14 @@ class CompanionService:
             self._close()
             return 1
         assert self.endpoint is not None
+        if self.gcs is not None:
+            try:
+                await self.gcs.open(self.endpoint)
+            except OSError as exc:
+                log.error("cannot open the GCS port %s: %s", self.config.gcs.listen, exc)
+                self._close()
+                return 1
+            log.info("ground station port %s:%d (routed to the vehicle)", *self.gcs.local_address)
         log.info("MAVLink on %s (local %s:%d), sysid %d compid %d; controller %s at %.0f Hz",
                  self.config.link.url, *self.endpoint.local_address, self.config.link.source_system,
                  self.config.link.source_component, self.core.controller.name, self.config.rate)
@@ -313,5 +327,7 @@ class CompanionService:
 
     def _close(self) -> None:
         self.scheduler.close()
+        if self.gcs is not None:
+            self.gcs.close()
         self.session.close()
         self.reporter.close()

@@ -32,6 +32,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                          help="the vehicle's MAVLink UDP address (sets mavlink.url udpout:HOST:PORT)")
     address.add_argument("--listen", metavar="HOST:PORT",
                          help="bind here and answer the vehicle (sets mavlink.url udpin:HOST:PORT)")
+    parser.add_argument("--gcs-listen", metavar="HOST:PORT",
+                        help="route a ground station through the service: bind here (UDP), forward "
+                             "to the vehicle and back (sets mavlink.gcs_listen)")
     parser.add_argument("--controller", help="e.g. BB+BSMC, CB+SAT (control.controller)")
     parser.add_argument("--mission", help="path name in config/paths or a YAML file (mission.path)")
     parser.add_argument("--frame", choices=("absolute", "relative"), help="mission.frame")
@@ -55,6 +58,8 @@ def overrides_from_args(args: argparse.Namespace) -> dict[str, object]:
         o["mavlink.url"] = f"udpout:{args.vehicle_address}"
     if args.listen:
         o["mavlink.url"] = f"udpin:{args.listen}"
+    if args.gcs_listen:
+        o["mavlink.gcs_listen"] = args.gcs_listen
     if args.signing_key:
         o["mavlink.signing"] = {"key_hex": args.signing_key}
     for flag, key in (("controller", "control.controller"), ("mission", "mission.path"),

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import os
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -29,7 +29,8 @@ from autopilot.vehicle import VehicleModel, load_vehicle
 class OutputConfig:
     """Section ``output``: the stage kind (``autopilot.core.output.OUTPUT_STAGES``), ArduSub's pilot
     gain (MANUAL_CONTROL only, in (0, 1]), the RC channels of passthrough, the flight mode to
-    request, and whether to arm at start / disarm on exit."""
+    request, whether to arm at start / disarm on exit, and the pilot's stick dead band (fraction of
+    full stick; a GCS stick beyond it takes control from the core)."""
 
     kind: str = DEFAULT_OUTPUT
     pilot_gain: float = PILOT_GAIN_DEFAULT
@@ -47,7 +48,8 @@ class ServiceConfig:
 
     Names are resolved once, here: ``vehicle_model`` is the loaded vehicle of ``vehicle``,
     ``path`` the loaded reference path of ``mission_path``, ``layout`` the vehicle's thrusters
-    (None for a vehicle without any); the names stay for reports."""
+    (None for a vehicle without any); the names stay for reports. ``gcs``: the optional ground-station
+    link (``mavlink.gcs_listen``, ``gcs_timeout``, ``gcs_loss_action``; ``autopilot.service.gcs``)."""
 
     source: str
     vehicle: str
@@ -71,7 +73,7 @@ class ServiceConfig:
     record_cycles: bool
     vehicle_model: VehicleModel
     path: ReferencePath
-    gcs: GcsSettings = GcsSettings()
+    gcs: GcsSettings = field(default_factory=GcsSettings)
 
     def model(self) -> VehicleModel:
         """The vehicle model named by ``vehicle`` (loaded once, at validation)."""

@@ -30,5 +30,6 @@ def build_autopilot(config: ServiceConfig) -> Autopilot:
         output=output,
         estimator=StateEstimator(model, config.estimator),
         watchdog=Watchdog(config.state_timeout, config.geofence),
-        authority=Authority(arm_at_start=config.output.arm, start_mode=int(config.output.mode)),
+        authority=Authority(arm_at_start=config.output.arm, start_mode=int(config.output.mode),
+                            stick_dead_band=config.output.pilot_dead_band),
     )
