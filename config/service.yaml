@@ -5,7 +5,8 @@ vehicle: bluerov2                 # config/vehicles/<name>.yaml: hydrodynamics a
 
 mavlink:
   url: udpout:127.0.0.1:14550     # udpout:HOST:PORT (we talk first) | udpin:HOST:PORT (we bind)
-  source_system: 255              # our sysid: must equal the vehicle's SYSID_MYGCS (ArduSub drops others)
+  # source_system: our sysid. Default by output.kind: 255 = the vehicle's SYSID_MYGCS for the
+  # stick/RC kinds (ArduSub drops their messages from others); vehicle_sysid for ardusub-guided.
   source_component: 191           # MAV_COMP_ID_ONBOARD_COMPUTER
   vehicle_sysid: 1
   # signing: {key_hex: <64 hex digits>}   or   {passphrase: "..."}
@@ -19,6 +20,9 @@ mavlink:
     LOCAL_POSITION_NED: 25
     ODOMETRY: 25
     SYS_STATUS: 1
+  min_rates:                      # Hz: below this the estimator is starved -> neutral thrust
+    ATTITUDE: 10                  # (measurement_rate_low); a stream under 90% of its asked rate
+    LOCAL_POSITION_NED: 5         # is asked for again (a GCS's REQUEST_DATA_STREAM resets them)
 
 control:
   rate: 100.0                     # Hz on the vehicle's clock
@@ -28,10 +32,10 @@ control:
   allocation: allocation.yaml
 
 output:
-  kind: ardusub-manual            # ardusub-manual | ardusub-rc | ardusub-passthrough
+  kind: ardusub-manual            # ardusub-manual | ardusub-rc | ardusub-passthrough | ardusub-guided
   pilot_gain: 0.5                 # ArduSub's joystick gain (JS_GAIN_DEFAULT) applied to MANUAL_CONTROL
   passthrough_channels: [9, 10, 11, 12, 13, 14]   # RC channel of motor 1..n (ardusub-passthrough)
-  mode: MANUAL                    # ArduSub mode set at start
+  # mode: ArduSub mode set at start; default by output.kind: MANUAL, GUIDED for ardusub-guided
   arm: true                       # arm at start
   disarm_on_exit: true
   pilot_dead_band: 0.05           # fraction of full stick: a pilot stick beyond it takes control
@@ -56,3 +60,7 @@ recording:
   directory: runs                 # a time-stamped folder is made inside; "" = no recording
   tlog: true
   cycle_log: true
+  mcap: true                      # flight.mcap: typed channels for Foxglove (docs/telemetry.md)
+
+foxglove:
+  listen: ""                      # live view, e.g. 127.0.0.1:8765 (run --foxglove); "" = off

@@ -19,6 +19,20 @@ median, 95th percentile (linear interpolation) and max. ``vc_initial`` is signed
 The claims over the population (``population_claims``) are measured, never assumed; see there.
 Everything here is pure: the same config gives the same numbers, bit for bit (no clock, no I/O;
 the CLI, ``sim/montecarlo_cli.py``, times the run and writes the files).
+
+**Batches and where they run.** ``plan_montecarlo`` splits each (path, law) population into tasks
+of ``batch`` vehicles (``BatchTask``: starts ``first .. first + n - 1`` of the draw); ``fly_batch``
+flies one task and measures its vehicles; ``MonteCarloPlan.assemble`` concatenates the tasks'
+metrics in start order. The starts are drawn up front from the seed, so a task needs nothing but
+its own slice. A runner (``sim.distributed``: in this process, or on a ``dask.distributed``
+cluster) executes the tasks; the result does not depend on the runner. Noiseless, it does not
+depend on ``batch`` either: the laws, the model and the runner have no reduction across the
+vehicle axis, so vehicle i's numbers are the same, bit for bit, in a batch of 1, 7, 100 or 200
+(``tests/test_sweep.py`` checks 200 = 2 x 100 = 7 + ... on every law). With noise
+(``noise_seed``) each batch has its own noise stream, seeded from ``(noise_seed, batch index)``
+(``batch_noise_seed``), shared by every path and law (common random numbers: laws compared on the
+same noise); a vehicle's noise then depends on the split, so ``batch`` is part of the config and
+recorded with the results, never chosen by the cluster.
 """
 
 from __future__ import annotations
@@ -36,7 +50,9 @@ from numpy.typing import ArrayLike, NDArray
 from autopilot.config import ConfigError
 from autopilot.guidance import available_paths, load_path, paper_circle, paper_straight
 from autopilot.vehicle.model import VehicleModel, load_vehicle
+from sim.distributed import LocalRunner, TaskRunner
 from sim.metrics import DEFAULT_SETTLE_S, METRIC_NAMES, RunMetrics
+from sim.noise import PAPER_NOISE
 from sim.runner import ProgressCallback, SimulationError, Trajectory, run_closed_loop
 from sim.study import CONVERGED_M, LAWS, Claim
 
@@ -64,7 +80,11 @@ class MonteCarloConfig:
 
     ``vehicles`` N starts per path; ``radius`` (m) of the disc of start positions; ``duration``,
     ``dt``, ``settle`` (s) as in ``compare``; ``seed`` of the draw; ``paths`` and ``laws`` by name;
-    ``vehicle`` model name; ``gains`` a controller gains YAML (None: config/controller.yaml).
+    ``vehicle`` model name; ``gains`` a controller gains YAML (None: config/controller.yaml);
+    ``gain_overrides`` ``(("kinematic.k_a", 4.0), ...)`` dotted keys of that file laid over it (the
+    sweep's grid); ``batch`` vehicles per task (None: the whole population of a (path, law) in one
+    task); ``noise_seed`` None for noiseless runs, else the paper's process and measurement noise
+    (``sim.noise.PAPER_NOISE``, the controller given the raw sample, no estimator) seeded per batch.
     """
 
     vehicles: int = DEFAULT_VEHICLES
@@ -77,6 +97,9 @@ class MonteCarloConfig:
     laws: tuple[str, ...] = LAWS
     vehicle: str = "paper_uuv"
     gains: str | None = None
+    gain_overrides: tuple[tuple[str, Any], ...] = ()
+    batch: int | None = None
+    noise_seed: int | None = None
 
     def validate(self) -> None:
         """Raise MonteCarloError naming the flag of the first bad value."""
@@ -91,6 +114,17 @@ class MonteCarloConfig:
             raise MonteCarloError(f"--dt {self.dt} s is longer than --duration {self.duration} s")
         if not (math.isfinite(self.settle) and self.settle >= 0):
             raise MonteCarloError(f"--settle must be a number of seconds >= 0, got {self.settle}")
+        if self.batch is not None and (isinstance(self.batch, bool) or not isinstance(self.batch, int)
+                                       or self.batch < 1):
+            raise MonteCarloError(f"--batch must be a whole number >= 1 of vehicles per task, got "
+                                  f"{self.batch!r}")
+        if self.noise_seed is not None and (isinstance(self.noise_seed, bool)
+                                            or not isinstance(self.noise_seed, int) or self.noise_seed < 0):
+            raise MonteCarloError(f"--noise-seed must be a whole number >= 0, got {self.noise_seed!r}")
+        for key, _value in self.gain_overrides:
+            if not isinstance(key, str) or not key or any(not part for part in key.split(".")):
+                raise MonteCarloError(f"a gain override needs a dotted key of config/controller.yaml "
+                                      f"(kinematic.k_a), got {key!r}")
         if not self.paths or not self.laws:
             raise MonteCarloError("--paths and --laws must each name at least one")
         known = set(PAPER_PATHS) | set(available_paths())
@@ -110,11 +144,35 @@ class MonteCarloConfig:
                     self.duration, self.duration / 2.0)
         return dataclasses.replace(self, settle=self.duration / 2.0)
 
+    @property
+    def batch_size(self) -> int:
+        """Vehicles per task (the whole population when ``batch`` is None or larger)."""
+        return min(self.batch or self.vehicles, self.vehicles)
+
+    def gains_mapping(self) -> tuple[dict[str, Any], str]:
+        """The controller gains mapping (``gains`` file with ``gain_overrides`` laid over it) and
+        the source to name in errors. Raises ConfigError for an unreadable file."""
+        from autopilot.control import load_gains
+        from autopilot.control.registry import default_gains_path
+
+        source = str(self.gains or default_gains_path())
+        gains = load_gains(self.gains)
+        if self.gain_overrides:
+            gains = overlay_gains(gains, self.gain_overrides)
+            source += " + " + ", ".join(f"{k}={v!r}" for k, v in self.gain_overrides)
+        return gains, source
+
     def as_json(self) -> dict[str, object]:
         return {"vehicles": self.vehicles, "radius_m": self.radius, "duration_s": self.duration,
                 "dt_s": self.dt, "settle_s": self.settle, "seed": self.seed, "paths": list(self.paths),
                 "laws": list(self.laws), "vehicle": self.vehicle,
                 "controller_gains": self.gains or "config/controller.yaml",
+                "gain_overrides": {k: v for k, v in self.gain_overrides},
+                "batch_vehicles": self.batch_size,
+                "noise": None if self.noise_seed is None else {
+                    "seed": self.noise_seed, **PAPER_NOISE.as_json(),
+                    "streams": "one per batch of batch_vehicles starts, seeded from (seed, batch index), "
+                               "shared by every path and law; the controller sees the raw sample"},
                 "initial_states": "position uniform in a disc of radius_m around the path's start (NED), "
                                   "heading uniform in (-pi, pi], body velocity zero; same draw on every "
                                   "path and law",
@@ -145,6 +203,33 @@ def relative_draw(config: MonteCarloConfig) -> Array:
     """The seed's N starts relative to a path start at the origin, ``(N, 6)`` (shared by every path)."""
     return sample_initial_states((0.0, 0.0), config.vehicles, config.radius,
                                  np.random.default_rng(config.seed))
+
+
+def overlay_gains(gains: Mapping[str, Any], overrides: Sequence[tuple[str, Any]]) -> dict[str, Any]:
+    """``gains`` (a mapping as config/controller.yaml) with each ``(dotted key, value)`` laid over it:
+    ``("dynamic.smc.k", [2, 2, 0.5])`` sets ``gains["dynamic"]["smc"]["k"]``; nothing is
+    validated here (``build_controller`` is, naming the key)."""
+    out: dict[str, Any] = _copy_mapping(gains)
+    for key, value in overrides:
+        *parents, leaf = key.split(".")
+        node = out
+        for part in parents:
+            if not isinstance(node.get(part), dict):
+                node[part] = {}  # absent (or not a mapping: the validator then names the key)
+            node = node[part]
+        node[leaf] = value
+    return out
+
+
+def _copy_mapping(m: Mapping[str, Any]) -> dict[str, Any]:
+    return {k: _copy_mapping(v) if isinstance(v, Mapping) else v for k, v in m.items()}
+
+
+def batch_noise_seed(noise_seed: int, batch_index: int) -> int:
+    """The seed of batch ``batch_index``'s noise stream (``sim.noise.make_rng``): independent
+    streams per batch from one ``noise_seed`` (``numpy.random.SeedSequence`` spawn key)."""
+    state = np.random.SeedSequence(noise_seed, spawn_key=(batch_index,)).generate_state(2, np.uint64)
+    return int(state[0]) << 64 | int(state[1])
 
 
 @dataclass(frozen=True)
@@ -186,6 +271,16 @@ class PopulationMetrics:
     @classmethod
     def from_runs(cls, runs: Sequence[RunMetrics]) -> PopulationMetrics:
         arrays = {name: np.array([getattr(m, name) for m in runs], dtype=float) for name in METRIC_NAMES}
+        for a in arrays.values():
+            a.setflags(write=False)
+        return cls(**arrays)
+
+    @classmethod
+    def concatenate(cls, parts: Sequence[PopulationMetrics]) -> PopulationMetrics:
+        """The populations one after another (vehicle axis), e.g. a run's batches in start order."""
+        if not parts:
+            raise ValueError("nothing to concatenate")
+        arrays = {name: np.concatenate([getattr(p, name) for p in parts]) for name in METRIC_NAMES}
         for a in arrays.values():
             a.setflags(write=False)
         return cls(**arrays)
@@ -239,12 +334,10 @@ def _path(name: str) -> Trajectory:
     return PAPER_PATHS[name]() if name in PAPER_PATHS else load_path(name)
 
 
-def _controller(law: str, model: VehicleModel, gains_path: str | None) -> object:
-    from autopilot.control import build_controller, load_gains
-    from autopilot.control.registry import default_gains_path
+def _controller(law: str, model: VehicleModel, gains: Mapping[str, Any], source: str) -> object:
+    from autopilot.control import build_controller
 
-    return build_controller(law, model, load_gains(gains_path),
-                            source=str(gains_path or default_gains_path()))
+    return build_controller(law, model, gains, source=source)
 
 
 def bb_jump_bound(controller: object, path: Trajectory) -> Array | None:
@@ -262,29 +355,103 @@ def bb_jump_bound(controller: object, path: Trajectory) -> Array | None:
     return np.array((trans, trans, abs(v_r[2]) + kinematic.k_b * bound[2]))  # type: ignore[union-attr]
 
 
-def run_montecarlo(config: MonteCarloConfig, progress: ProgressCallback | None = None) -> MonteCarloResult:
-    """Fly every law of ``config`` on every path from the seed's N starts, one batch of N per
-    (path, law), and measure each vehicle. ``progress(done, total)`` counts steps over all runs.
+@dataclass(frozen=True)
+class BatchTask:
+    """One task: fly ``law`` along ``path`` from starts ``first .. first + n - 1`` of the draw
+    (``initial_state`` ``(n, 6)``) and measure each vehicle. Self-contained and picklable (the
+    model, path and gains mapping travel with it), so a ``dask.distributed`` worker needs only the
+    package, not this machine's config files. ``noise_seed`` is this batch's stream (None:
+    noiseless)."""
 
-    Runs one batch at a time (a 60 s log of 200 vehicles is ~0.5 GB with the law's internals) and
-    keeps only the metrics. Raises MonteCarloError on a bad config or a failed run.
-    """
+    run: str
+    law: str
+    model: VehicleModel
+    path: Trajectory
+    gains: Mapping[str, Any]
+    gains_source: str
+    initial_state: Array
+    first: int
+    duration: float
+    dt: float
+    settle: float
+    noise_seed: int | None = None
+
+    @property
+    def size(self) -> int:
+        return int(self.initial_state.shape[0])
+
+    @property
+    def work(self) -> int:
+        """Vehicle-steps of this task: the progress bar's unit."""
+        return self.size * (round(self.duration / self.dt) + 1)
+
+
+def fly_batch(task: BatchTask, progress: ProgressCallback | None = None) -> PopulationMetrics:
+    """Fly one task as one batch and return its vehicles' metrics (in start order). Raises
+    MonteCarloError naming the run and the starts if the closed loop fails. Pure: the same task
+    gives the same numbers, in this process or on a worker."""
+    controller = _controller(task.law, task.model, task.gains, task.gains_source)
+    noise = PAPER_NOISE if task.noise_seed is not None else None
+    try:
+        batch = run_closed_loop(task.model, controller, task.path, task.duration, task.dt,  # type: ignore[arg-type]
+                                initial_state=task.initial_state, noise=noise,
+                                seed=task.noise_seed or 0, progress=progress)
+    except SimulationError as exc:
+        raise MonteCarloError(f"{task.run} failed (starts {task.first}..{task.first + task.size - 1}): "
+                              f"{exc}") from exc
+    return PopulationMetrics.from_runs([batch.vehicle(i).metrics(task.settle) for i in range(task.size)])
+
+
+@dataclass(frozen=True)
+class MonteCarloPlan:
+    """A Monte Carlo split into tasks, before any is flown: the (effective) config, the starts and
+    bounds of the result, and ``tasks`` in order (path, then law, then batch)."""
+
+    config: MonteCarloConfig
+    tasks: tuple[BatchTask, ...]
+    initial_states: Mapping[str, Array]
+    path_start: Mapping[str, Array]
+    jump_bound: Mapping[str, Array | None]
+
+    @property
+    def work(self) -> int:
+        """Vehicle-steps over every task."""
+        return sum(t.work for t in self.tasks)
+
+    def assemble(self, parts: Sequence[PopulationMetrics]) -> MonteCarloResult:
+        """The result from each task's metrics, ``parts[i]`` of ``tasks[i]``: concatenated per run
+        in start order."""
+        if len(parts) != len(self.tasks):
+            raise ValueError(f"{len(parts)} results for {len(self.tasks)} tasks")
+        grouped: dict[str, list[tuple[int, PopulationMetrics]]] = {}
+        for task, part in zip(self.tasks, parts, strict=True):
+            if part.size != task.size:
+                raise ValueError(f"{task.run}: {part.size} vehicles measured for {task.size} starts")
+            grouped.setdefault(task.run, []).append((task.first, part))
+        metrics = {run: PopulationMetrics.concatenate([p for _, p in sorted(chunks, key=lambda c: c[0])])
+                   for run, chunks in grouped.items()}
+        return MonteCarloResult(self.config, self.initial_states, self.path_start, metrics, self.jump_bound)
+
+
+def plan_montecarlo(config: MonteCarloConfig) -> MonteCarloPlan:
+    """Validate ``config``, draw the starts and split every (path, law) into tasks of
+    ``config.batch_size`` vehicles. Raises MonteCarloError on a bad config (a law, path, vehicle
+    or gain that cannot be built)."""
     config.validate()
     config = config.effective()
     try:
         model = load_vehicle(config.vehicle)
-        controllers = {law: _controller(law, model, config.gains) for law in config.laws}
+        gains, source = config.gains_mapping()
+        controllers = {law: _controller(law, model, gains, source) for law in config.laws}
         paths = {name: _path(name) for name in config.paths}
     except (ConfigError, ValueError) as exc:
         raise MonteCarloError(str(exc)) from exc
     offsets = relative_draw(config)
-    steps = round(config.duration / config.dt) + 1
-    total = steps * len(paths) * len(controllers)
+    size = config.batch_size
+    tasks: list[BatchTask] = []
     starts: dict[str, Array] = {}
     path_starts: dict[str, Array] = {}
-    metrics: dict[str, PopulationMetrics] = {}
     bounds: dict[str, Array | None] = {}
-    done = 0
     for path_name, path in paths.items():
         start = np.asarray(path.sample(0.0).eta, dtype=float)
         x0 = offsets.copy()
@@ -294,20 +461,30 @@ def run_montecarlo(config: MonteCarloConfig, progress: ProgressCallback | None =
         path_starts[path_name] = start
         bounds[path_name] = next((b for b in (bb_jump_bound(c, path) for c in controllers.values())
                                   if b is not None), None)
-        for law, controller in controllers.items():
-            def report(k: int, _n: int, offset: int = done) -> None:
-                if progress is not None:
-                    progress(offset + k, total)
-            try:
-                batch = run_closed_loop(model, controller, path, config.duration, config.dt,  # type: ignore[arg-type]
-                                        initial_state=x0, progress=report)
-            except SimulationError as exc:
-                raise MonteCarloError(f"{path_name}/{law} failed: {exc}") from exc
-            metrics[f"{path_name}/{law}"] = PopulationMetrics.from_runs(
-                [batch.vehicle(i).metrics(config.settle) for i in range(config.vehicles)])
-            del batch
-            done += steps
-    return MonteCarloResult(config, starts, path_starts, metrics, bounds)
+        for law in controllers:
+            for index, first in enumerate(range(0, config.vehicles, size)):
+                noise = None if config.noise_seed is None else batch_noise_seed(config.noise_seed, index)
+                tasks.append(BatchTask(f"{path_name}/{law}", law, model, path, gains, source,
+                                       x0[first:first + size], first, config.duration, config.dt,
+                                       config.settle, noise))
+    return MonteCarloPlan(config, tuple(tasks), starts, path_starts, bounds)
+
+
+def run_montecarlo(config: MonteCarloConfig, progress: ProgressCallback | None = None,
+                   runner: TaskRunner | None = None) -> MonteCarloResult:
+    """Fly every law of ``config`` on every path from the seed's N starts, in tasks of
+    ``config.batch_size`` vehicles (``plan_montecarlo``), and measure each vehicle.
+    ``progress(done, total)`` counts vehicle-steps over all tasks. ``runner`` executes the tasks
+    (``sim.distributed``; default: one after another in this process); the numbers do not depend
+    on it.
+
+    In this process a task's log lives only while it is measured (a 60 s log of 200 vehicles is
+    ~0.5 GB with the law's internals); only the metrics are kept. Raises MonteCarloError on a bad
+    config or a failed run.
+    """
+    plan = plan_montecarlo(config)
+    parts = (runner or LocalRunner()).run(fly_batch, plan.tasks, [t.work for t in plan.tasks], progress)
+    return plan.assemble(parts)
 
 
 # --- claims over the population ------------------------------------------------------------------
@@ -518,3 +695,46 @@ def result_as_json(result: MonteCarloResult, wall_time_s: float | None = None) -
             "speed_jump_bound": {p: None if b is None else _json_value(b)
                                  for p, b in result.jump_bound.items()},
             "config": config}
+
+
+# --- the table: one row per start ---------------------------------------------------------------------
+
+AXES: dict[str, tuple[str, str, str]] = {"vc_initial": ("u", "v", "r"), "vc_jump_max": ("u", "v", "r"),
+                                         "tau_tv_per_s": ("X", "Y", "N"),
+                                         "tau_reversals_per_s": ("X", "Y", "N"), "tau_peak": ("X", "Y", "N")}
+"""The axis suffixes of the per-axis metrics' columns (body FRD velocity u/v/r, wrench X/Y/N)."""
+START_COLUMNS: tuple[str, ...] = ("x0", "y0", "psi0", "u0", "v0", "r0")
+
+
+def metric_columns() -> list[str]:
+    """The metric columns of a table, in ``METRIC_NAMES`` order: ``vc_initial_u`` (signed) ...
+    ``tau_peak_N``, ``pos_rmse_after_settle``, ``pos_err_final``, then ``converged`` (0/1)."""
+    cols: list[str] = []
+    for name in METRIC_NAMES:
+        cols.extend([f"{name}_{a}" for a in AXES[name]] if name in AXES else [name])
+    return [*cols, "converged"]
+
+
+def start_rows(result: MonteCarloResult) -> list[dict[str, object]]:
+    """The Monte Carlo as a table: one row per (path, law, start), in the order of the runs and
+    starts: ``path, law, start`` (index in the draw), the start state ``x0 .. r0`` (NED m, m, rad;
+    body FRD m/s, m/s, rad/s), then ``metric_columns()`` of that vehicle (units as
+    ``sim.metrics``; ``vc_initial`` signed). Floats are Python floats (a CSV writes them with
+    ``repr``, which reads back to the same float)."""
+    rows: list[dict[str, object]] = []
+    for name, m in result.metrics.items():
+        path, law = name.split("/", 1)
+        x0 = result.initial_states[path]
+        converged = m.converged
+        for i in range(m.size):
+            row: dict[str, object] = {"path": path, "law": law, "start": i}
+            row.update({c: float(v) for c, v in zip(START_COLUMNS, x0[i], strict=True)})
+            for key in METRIC_NAMES:
+                value = getattr(m, key)[i]
+                if key in AXES:
+                    row.update({f"{key}_{a}": float(v) for a, v in zip(AXES[key], value, strict=True)})
+                else:
+                    row[key] = float(value)
+            row["converged"] = int(converged[i])
+            rows.append(row)
+    return rows

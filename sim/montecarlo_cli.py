@@ -2,13 +2,21 @@
 
 ``uuv-autopilot montecarlo [--vehicles N] [--radius M] [--duration S] [--dt DT] [--settle S]
 [--seed N] [--paths straight,circle] [--laws CB+SMC,...] [--vehicle NAME] [--gains YAML]
-[--json PATH] [--plots DIR] [--no-progress]``
+[--batch N] [--noise-seed N] [--scheduler tcp://HOST:PORT] [--json PATH] [--csv PATH] [--plots DIR]
+[--no-progress]``
 
 Draws N starts per path (``sim.montecarlo``: uniform in a disc of radius M around the path's start,
 heading uniform, at rest), flies every law on them as one batch of N vehicles, and prints a
 Markdown table (median / p95 / max per run and axis) and the paper's claims checked start by start.
-``--json`` writes ``sim.montecarlo.result_as_json``; ``--plots`` writes one PNG, the distributions
-of the speed jump at engage and of the after-settle RMSE per law. A progress bar goes to stderr.
+``--json`` writes ``sim.montecarlo.result_as_json``; ``--csv`` the table of every start
+(``sim.montecarlo.start_rows``: one row per path x law x start); ``--plots`` writes one PNG, the
+distributions of the speed jump at engage and of the after-settle RMSE per law. A progress bar
+goes to stderr.
+
+``--batch N`` splits each (path, law) population into tasks of N vehicles; ``--scheduler
+tcp://HOST:PORT`` runs the tasks on that ``dask.distributed`` cluster (``sim.distributed``; the
+workers need this package installed), without it they run here one after another. The numbers
+are the same either way, and noiseless also whatever N (``sim.montecarlo``'s docstring).
 Exit 2 on a bad argument, 1 if an output cannot be written. Also runnable as
 ``python -m sim.montecarlo_cli``.
 """
@@ -16,25 +24,32 @@ Exit 2 on a bad argument, 1 if an output cannot be written. Also runnable as
 from __future__ import annotations
 
 import argparse
+import csv
 import io
 import json
 import sys
 import time
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 import numpy as np
 
 from autopilot.config import ConfigError
+from sim.distributed import DistributedError, runner_for
 from sim.metrics import DEFAULT_SETTLE_S
 from sim.montecarlo import (
     DEFAULT_RADIUS_M,
     DEFAULT_VEHICLES,
+    START_COLUMNS,
     MonteCarloConfig,
     MonteCarloError,
     MonteCarloResult,
+    fly_batch,
     format_markdown,
+    metric_columns,
+    plan_montecarlo,
     result_as_json,
-    run_montecarlo,
+    start_rows,
 )
 from sim.study import LAWS, ProgressBar
 
@@ -65,7 +80,17 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help=f"comma-separated laws KIN+DYN (default {','.join(LAWS)})")
     parser.add_argument("--vehicle", default="paper_uuv", help="vehicle model (default paper_uuv)")
     parser.add_argument("--gains", help="controller gains YAML (default config/controller.yaml)")
+    parser.add_argument("--batch", type=int, default=None,
+                        help="vehicles per task (default: a whole population per path and law); the "
+                             "noiseless numbers do not depend on it")
+    parser.add_argument("--noise-seed", type=int, default=None,
+                        help="fly with the paper's process and measurement noise, seeded per batch "
+                             "(default: noiseless)")
+    parser.add_argument("--scheduler", metavar="tcp://HOST:PORT",
+                        help="run the tasks on this dask.distributed scheduler (needs the [dask] extra); "
+                             "default: in this process")
     parser.add_argument("--json", type=Path, help="write the summaries, claims and config as JSON here")
+    parser.add_argument("--csv", type=Path, help="write one row per path x law x start here (CSV)")
     parser.add_argument("--plots", type=Path, help=f"write {PLOT_NAME} into this directory")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
 
@@ -74,32 +99,57 @@ def run(args: argparse.Namespace) -> int:
     config = MonteCarloConfig(vehicles=args.vehicles, radius=args.radius, duration=args.duration,
                               dt=args.dt, settle=args.settle, seed=args.seed, paths=tuple(args.paths),
                               laws=tuple(law.upper() for law in args.laws), vehicle=args.vehicle,
-                              gains=args.gains)
+                              gains=args.gains, batch=args.batch, noise_seed=args.noise_seed)
+    cluster = None
     try:
-        config.validate()
-        steps = (round(config.duration / config.dt) + 1) * len(config.paths) * len(config.laws)
-        bar = ProgressBar(steps, io.StringIO() if args.no_progress else sys.stderr,
-                          label=f"{len(config.paths) * len(config.laws)} batches of {config.vehicles}")
+        plan = plan_montecarlo(config)
+        runner, cluster = runner_for(args.scheduler)
+        where = f" on {cluster.workers} workers at {cluster.address}" if cluster is not None else ""
+        bar = ProgressBar(plan.work, io.StringIO() if args.no_progress else sys.stderr,
+                          label=f"{len(plan.tasks)} tasks of <= {plan.config.batch_size} vehicles{where}")
         t0 = time.perf_counter()
         try:
-            result = run_montecarlo(config, progress=bar.report)
+            parts = runner.run(fly_batch, plan.tasks, [t.work for t in plan.tasks], bar.report)
         finally:
             bar.finish()
+        result = plan.assemble(parts)
         wall = time.perf_counter() - t0
-    except (MonteCarloError, ConfigError) as exc:
+    except (MonteCarloError, ConfigError, DistributedError) as exc:
         print(f"montecarlo: {exc}", file=sys.stderr)
         return 2
+    finally:
+        if cluster is not None:
+            cluster.close()
     print(format_markdown(result, wall))
     try:
         if args.json:
+            data = result_as_json(result, wall)
+            if args.scheduler:
+                data["config"]["scheduler"] = args.scheduler  # type: ignore[index]
             args.json.parent.mkdir(parents=True, exist_ok=True)
-            args.json.write_text(json.dumps(result_as_json(result, wall), indent=2) + "\n")
+            args.json.write_text(json.dumps(data, indent=2) + "\n")
+        if args.csv:
+            write_table(args.csv, start_rows(result), ["path", "law", "start", *START_COLUMNS,
+                                                       *metric_columns()])
+            print(f"wrote {args.csv}", file=sys.stderr)
         if args.plots:
             print(f"wrote {write_distribution_plot(result, args.plots)}", file=sys.stderr)
     except OSError as exc:
         print(f"montecarlo: cannot write the output: {exc}", file=sys.stderr)
         return 1
     return 0
+
+
+def write_table(path: str | Path, rows: Sequence[Mapping[str, object]], columns: Sequence[str]) -> Path:
+    """Write ``rows`` as CSV with a header of ``columns`` (every row has exactly those keys).
+    Floats are written with ``repr``, so the file reads back to the same numbers, bit for bit."""
+    out = Path(path)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    with out.open("w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=list(columns), extrasaction="raise", lineterminator="\n")
+        writer.writeheader()
+        writer.writerows(rows)
+    return out
 
 
 def write_distribution_plot(result: MonteCarloResult, out_dir: str | Path) -> Path:

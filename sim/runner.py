@@ -337,6 +337,7 @@ class _Loop:
         internals = dict(cmd.internals)
         if not isinstance(self.autopilot.output, IdealActuator):
             internals["tau_cmd"] = tau_cmd
+            internals["saturated"] = np.array(float(result.setpoint.saturated))
         for key, value in internals.items():
             if key not in self.internals:
                 self.internals[key] = np.full((self.n, *np.shape(value)), np.nan)

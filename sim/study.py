@@ -290,13 +290,10 @@ class StudyResult:
 
 
 def saturated_share(log: RunLog) -> float:
-    """The share of the steps of an actuated run whose commanded wrench the thrusters could not
-    produce (achieved differs from commanded by more than the anti-windup's tolerance)."""
-    cmd = log.internals.get("tau_cmd")
-    if cmd is None:
-        return 0.0
-    short = np.abs(cmd - log.tau) > 1e-6 * (1.0 + np.abs(cmd))
-    return float(np.mean(np.any(short, axis=-1)))
+    """The share of the steps of an actuated run on which the thrusters saturated (the output's
+    own flag: a thruster at its limit; the PWM resolution's small shortfall is not saturation)."""
+    flags = log.internals.get("saturated")
+    return 0.0 if flags is None else float(np.mean(flags))
 
 
 # --- the pieces the study is built from (control, guidance, estimation) ------------------------

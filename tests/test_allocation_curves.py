@@ -79,7 +79,10 @@ def test_thrust_of_command_of_thrust_round_trips(name: str, fraction: float) -> 
     f = fraction * (curve.max_forward if fraction > 0 else curve.max_reverse)
     c = curve.command(f)
     assert -1.0 <= c <= 1.0
-    assert curve.thrust(c) == pytest.approx(f, abs=1e-9)
+    if abs(f) >= curve.blend_thrust:
+        assert curve.thrust(c) == pytest.approx(f, abs=1e-9)
+    else:  # the blend through the dead band: less than asked, never more, same sign
+        assert 0.0 <= curve.thrust(c) * np.sign(f) <= abs(f) + 1e-12
 
 
 @pytest.mark.parametrize("name", sorted(CURVES))
@@ -90,8 +93,22 @@ def test_command_of_thrust_of_command_round_trips_outside_dead_band(name: str, c
     f = curve.thrust(c)
     if f == 0.0:
         assert curve.command(f) == 0.0  # inside the dead band: back to neutral
-    else:
+    elif abs(f) >= curve.blend_thrust:
         assert curve.command(f) == pytest.approx(c, abs=1e-9)
+    else:  # inside the blend: a smaller command of the same sign
+        assert 0.0 < curve.command(f) * np.sign(c) <= abs(c) + 1e-12
+
+
+@pytest.mark.parametrize("name", sorted(CURVES))
+def test_the_inverse_is_continuous_and_monotone_through_zero(name: str) -> None:
+    """No jump from one edge of the dead band to the other: a demand crossing zero slowly gives a
+    command that moves by small steps, never back and forth."""
+    curve = CURVES[name]
+    f = np.linspace(-2.0, 2.0, 4001)  # N, a slow sweep through zero
+    c = curve.command(f)
+    assert np.all(np.diff(c) >= 0.0)
+    assert np.max(np.abs(np.diff(c))) < 0.01  # 4 us of PWM per 1 mN step at most
+    assert curve.command(0.0) == 0.0
 
 
 @pytest.mark.parametrize("name", sorted(CURVES))

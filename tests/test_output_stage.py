@@ -155,9 +155,10 @@ def test_sticks_are_inputs_divided_by_the_pilot_gain(allocator: Allocator) -> No
         assert abs(getattr(m_half, f) - 2 * getattr(m_full, f)) <= 1
         assert getattr(m_half, f) == round(v * 1000)
     # the achieved wrench is ArduSub's mix of those integers: the same wrench to within one
-    # stick count of either message, and close to the allocation's
+    # stick count of either message, and close to the allocation's (a thruster asked for less
+    # than the dead-band blend thrust gives less: autopilot/allocation/curves.py)
     np.testing.assert_allclose(half.achieved_tau, full.achieved_tau, atol=0.3)
-    np.testing.assert_allclose(half.achieved_tau, result.wrench, atol=0.3)
+    np.testing.assert_allclose(half.achieved_tau, result.wrench, atol=0.7)
 
 
 def test_sticks_past_full_scale_keep_the_wrench_direction(allocator: Allocator) -> None:
@@ -236,7 +237,9 @@ def test_passthrough_puts_each_thrusters_pwm_on_its_motor_channel(allocator: All
         assert getattr(msg, f"chan{channels[t.motor - 1]}_raw") == int(pwm)
     for ch in range(1, 9):
         assert getattr(msg, f"chan{ch}_raw") == RC_IGNORE  # the pilot's channels are left alone
-    np.testing.assert_allclose(sp.achieved_tau, result.wrench)
+    # what the thrusters make of the integer pulses: the allocation's wrench to within 1 us of PWM
+    np.testing.assert_allclose(sp.achieved_tau, result.wrench, atol=0.1)
+    assert not sp.saturated
     # thrust-curve compensated: the PWM sent gives the allocated thrusts through the T200 curve
     thrusts = allocator.layout.thrusts_from_pwm(result.pwm)
     np.testing.assert_allclose(allocator.allocation_matrix @ thrusts, result.wrench,
@@ -246,3 +249,33 @@ def test_passthrough_puts_each_thrusters_pwm_on_its_motor_channel(allocator: All
 def test_passthrough_needs_a_channel_for_every_motor(allocator: Allocator) -> None:
     with pytest.raises(ValueError, match="channel"):
         PassthroughOutput(allocator, 1, channels=(9, 10, 11, 12))
+
+
+def alternations(x: np.ndarray, min_step: float) -> int:
+    """How often consecutive steps of x larger than ``min_step`` reverse direction."""
+    d = np.diff(x)
+    d = d[np.abs(d) > min_step]
+    return int(np.sum(np.sign(d[1:]) != np.sign(d[:-1])))
+
+
+def test_a_demand_crossing_zero_slowly_never_makes_the_sticks_alternate(allocator: Allocator) -> None:
+    """The dead band's two edges used to alternate on the wire, cycle after cycle, while the
+    demanded thrust hovered around zero (45-90/1000 of stick travel): the curve's inverse is now
+    continuous through the dead band, so the sticks follow a slow sweep monotonically."""
+    stage = ManualControlOutput(allocator, 1, pilot_gain=0.5)
+    sweep = np.linspace(-3.0, 3.0, 601)  # N of surge and sway, 6 s at 100 Hz through zero
+    for axis in (0, 1):
+        sticks = []
+        for f in sweep:
+            tau = np.zeros(3)
+            tau[axis] = f
+            msg = roundtrip(stage.setpoint(allocator.allocate(tau)).message)
+            sticks.append([msg.x, msg.y, msg.r])
+        s = np.array(sticks, dtype=float)
+        for k in range(3):  # (a flicker of one count, the message's rounding, is not a swing)
+            assert alternations(s[:, k], 1.0) == 0, (axis, k)
+        assert np.max(np.abs(np.diff(s, axis=0))) <= 20  # never more than 20/1000 per cycle
+    # and hovering around zero (the demand's sign flipping each cycle) moves the sticks little
+    hover = np.array([0.05 * (-1) ** k for k in range(100)])
+    xs = [roundtrip(stage.setpoint(allocator.allocate([f, 0.0, 0.0])).message).x for f in hover]
+    assert max(xs) - min(xs) <= 20

@@ -133,7 +133,7 @@ def test_message_intervals_give_exact_rates_on_the_simulated_clock(vehicle, gcs)
         1, 1, m.MAV_CMD_SET_MESSAGE_INTERVAL, 0, m.MAVLINK_MSG_ID_ATTITUDE, -1, 0, 0, 0, 0, 0))
     assert not of_type(run(vehicle, gcs, 1.0), "ATTITUDE")
     denied = send(vehicle, gcs, lambda mav: mav.command_long_send(
-        1, 1, m.MAV_CMD_SET_MESSAGE_INTERVAL, 0, m.MAVLINK_MSG_ID_BATTERY_STATUS, 1e5, 0, 0, 0, 0, 0))
+        1, 1, m.MAV_CMD_SET_MESSAGE_INTERVAL, 0, m.MAVLINK_MSG_ID_WIND_COV, 1e5, 0, 0, 0, 0, 0))
     assert of_type(denied, "COMMAND_ACK")[0].result == m.MAV_RESULT_DENIED
 
 
@@ -215,9 +215,14 @@ def test_parameters_list_read_and_set(vehicle, gcs) -> None:
     for name, value in ((b"FRAME_CONFIG", 2), (b"MOT_1_DIRECTION", 0), (b"FS_PILOT_TIMEOUT", math.nan),
                         (b"SYSID_MYGCS", 300), (b"SERVO1_FUNCTION", 45)):
         msgs = send(vehicle, gcs, lambda mav, n=name, v=value: mav.param_set_send(1, 1, n, v, 9))
+        if isinstance(value, float) and math.isnan(value):   # ArduPilot: PARAM_ERROR only
+            assert not of_type(msgs, "PARAM_VALUE")
+            assert of_type(msgs, "PARAM_ERROR")[0].error == m.MAV_PARAM_ERROR_VALUE_OUT_OF_RANGE
+            continue
         refused = of_type(msgs, "PARAM_VALUE")[0]
         assert refused.param_value == vehicle.params[name.decode()]   # unchanged value echoed
-        assert of_type(msgs, "STATUSTEXT")[0].text.startswith("refused")
+        assert of_type(msgs, "STATUSTEXT")[0].text == f"Param write denied ({name.decode()})"
+        assert of_type(msgs, "PARAM_ERROR")[0].error == m.MAV_PARAM_ERROR_PERMISSION_DENIED
     assert vehicle.counters.bad_field == 5
 
 

@@ -12,6 +12,16 @@ Conventions (all curves):
 * ``thrust(command)`` is the forward map, ``command(thrust)`` its inverse; thrusts beyond the
   curve's range are clipped to it. Inside a dead band every command gives zero thrust, and the
   inverse of zero thrust is exactly the neutral command 0 (PWM 1500).
+* **Through the dead band the inverse is continuous.** The exact inverse jumps at zero thrust
+  from one edge of the dead band to the other (a T200: 1472 to 1528 us), so a demand that
+  hovers around zero makes the command alternate between the edges every cycle (seen as
+  45-90/1000 of stick travel flipping for tens of cycles after each start). Below the blend
+  thrust ``f_b`` (:data:`DEAD_BAND_BLEND`, 1% of the smaller full-scale thrust: 0.4 N for a
+  T200 at 16 V) the inverse is the straight line from command 0 to the exact inverse at
+  ``+-f_b``. It is continuous and monotone, and exact outside ``(-f_b, f_b)``. Inside that band
+  the thruster gives less than demanded (nothing within the dead band itself). The forward map
+  ``thrust`` stays the physical one, so the achieved wrench computed from the commands is the
+  truth.
 
 Curves are immutable; the functions broadcast over arrays and never mutate their input.
 Non-finite inputs never propagate: :func:`pwm_from_command` maps them to neutral and flags them.
@@ -33,6 +43,19 @@ Array = NDArray[np.float64]
 
 # The PWM encoding (PWM_MIN/NEUTRAL/MAX, PWM_PER_UNIT us per unit) is ArduSub's: autopilot.ardusub.rc.
 KGF = 9.80665  # N per kilogram-force
+
+DEAD_BAND_BLEND = 0.01
+"""The blend thrust through a dead band, as a fraction of the smaller full-scale thrust."""
+
+
+def _blend(command: Array, thrust: Array, f_b: float, c_plus: float, c_minus: float) -> Array:
+    """Replace the inverse's jump through the dead band by straight lines from 0 to the exact
+    commands ``c_plus`` at ``+f_b`` and ``c_minus`` at ``-f_b`` (module docstring)."""
+    if f_b <= 0.0:
+        return command
+    frac = thrust * (1.0 / f_b)
+    ramp = np.where(thrust >= 0.0, c_plus * frac, -c_minus * frac)
+    return np.where(np.abs(thrust) < f_b, ramp, command)
 
 # --- Blue Robotics T200 data ------------------------------------------------------------------
 # Bollard thrust (kgf) against PWM (us) at 16 V, Basic ESC R3, sampled from Blue Robotics'
@@ -100,6 +123,8 @@ class TableCurve:
     _gap: float = field(init=False, repr=False, compare=False)
     _inv_x: Array = field(init=False, repr=False, compare=False)
     _inv_y: Array = field(init=False, repr=False, compare=False)
+    _f_b: float = field(init=False, repr=False, compare=False)
+    _c_pm: tuple[float, float] = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         pwm = np.asarray(self.pwm_points, dtype=float)
@@ -130,6 +155,11 @@ class TableCurve:
         object.__setattr__(self, "_gap", gap)
         object.__setattr__(self, "_inv_x", np.concatenate([rev_f, fwd_f + gap]))
         object.__setattr__(self, "_inv_y", np.concatenate([rev_p, fwd_p]))
+        banded = float(pwm[hi] - pwm[lo]) > 0.0
+        f_b = DEAD_BAND_BLEND * min(float(fwd_f[-1]), float(-rev_f[0]) or float(fwd_f[-1])) if banded else 0.0
+        object.__setattr__(self, "_f_b", f_b)
+        c_pm = (float(self._exact(np.array(f_b))), float(self._exact(np.array(-f_b))))
+        object.__setattr__(self, "_c_pm", c_pm if f_b > 0 else (0.0, 0.0))
 
     @property
     def max_forward(self) -> float:
@@ -151,12 +181,22 @@ class TableCurve:
         c = np.clip(_clean(command), -1.0, 1.0)
         return np.interp(PWM_NEUTRAL + PWM_PER_UNIT * c, self.pwm_points, self.thrust_points)
 
-    def command(self, thrust: ArrayLike, *, assume_finite: bool = False) -> Array:
-        """Normalised command for ``thrust`` (N) (``ThrustCurve.command``); 0 N gives exactly 0."""
-        f = np.asarray(thrust, dtype=float) if assume_finite else _clean(thrust)
+    @property
+    def blend_thrust(self) -> float:
+        """The blend thrust ``f_b`` through the dead band (N; 0 without a dead band)."""
+        return self._f_b
+
+    def _exact(self, f: Array) -> Array:
         f = np.minimum(np.maximum(f, self._inv_x[0]), self._inv_x[-1] - self._gap)
         pwm = np.interp(f + self._gap * (f > 0.0), self._inv_x, self._inv_y)
-        return np.where(f == 0.0, 0.0, (pwm - PWM_NEUTRAL) * (1.0 / PWM_PER_UNIT))
+        out: Array = np.where(f == 0.0, 0.0, (pwm - PWM_NEUTRAL) * (1.0 / PWM_PER_UNIT))
+        return out
+
+    def command(self, thrust: ArrayLike, *, assume_finite: bool = False) -> Array:
+        """Normalised command for ``thrust`` (N) (``ThrustCurve.command``); 0 N gives exactly 0,
+        continuous through the dead band (module docstring)."""
+        f = np.asarray(thrust, dtype=float) if assume_finite else _clean(thrust)
+        return _blend(self._exact(f), f, self._f_b, *self._c_pm)
 
 
 def t200_max_thrust(voltage: float) -> tuple[float, float]:
@@ -214,14 +254,30 @@ class PowerLawCurve:
         mag = np.clip((np.abs(c) - self.dead_band) / (1.0 - self.dead_band), 0.0, 1.0) ** self.exponent
         return np.where(c > 0, self.max_forward * mag, -self.max_reverse * mag)
 
-    def command(self, thrust: ArrayLike, *, assume_finite: bool = False) -> Array:
-        """Normalised command for ``thrust`` (N) (``ThrustCurve.command``), the curve's inverse."""
-        f = np.asarray(thrust, dtype=float) if assume_finite else _clean(thrust)
+    @property
+    def blend_thrust(self) -> float:
+        """The blend thrust ``f_b`` through the dead band (N; 0 without a dead band)."""
+        if self.dead_band <= 0.0:
+            return 0.0
+        return DEAD_BAND_BLEND * min(self.max_forward, self.max_reverse or self.max_forward)
+
+    def _exact(self, f: Array) -> Array:
         f = np.minimum(np.maximum(f, -self.max_reverse), self.max_forward)
         full = np.where(f > 0, self.max_forward, max(self.max_reverse, 1e-300))
         x = (np.abs(f) / full) ** (1.0 / self.exponent)
         c = self.dead_band + (1.0 - self.dead_band) * x
-        return np.where(f > 0, c, np.where(f < 0, -c, 0.0))
+        out: Array = np.where(f > 0, c, np.where(f < 0, -c, 0.0))
+        return out
+
+    def command(self, thrust: ArrayLike, *, assume_finite: bool = False) -> Array:
+        """Normalised command for ``thrust`` (N) (``ThrustCurve.command``), the curve's inverse,
+        continuous through a dead band (module docstring)."""
+        f = np.asarray(thrust, dtype=float) if assume_finite else _clean(thrust)
+        f_b = self.blend_thrust
+        if f_b <= 0.0:
+            return self._exact(f)
+        c_pm = (float(self._exact(np.array(f_b))), float(self._exact(np.array(-f_b))))
+        return _blend(self._exact(f), f, f_b, *c_pm)
 
 
 def quadratic_curve(max_forward: float, max_reverse: float, dead_band: float = 0.0) -> PowerLawCurve:

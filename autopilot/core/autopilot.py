@@ -428,7 +428,12 @@ class Autopilot:
                 setpoint = self.output.command(command)
                 if not np.all(np.isfinite(setpoint.achieved_tau)):
                     setpoint = self.output.neutral()
-        self._achieved = setpoint.achieved_tau if mode is Mode.ENGAGED else None
+        # The law's anti-windup sees a shortfall only when the actuators saturated; the estimator
+        # always gets what they really produce (the message's resolution included).
+        if mode is Mode.ENGAGED and command is not None and not setpoint.saturated:
+            self._achieved = np.asarray(command.tau, dtype=float)
+        else:
+            self._achieved = setpoint.achieved_tau if mode is Mode.ENGAGED else None
         if self.estimator is not None and self.estimator.valid:
             self.estimator.set_input(setpoint.achieved_tau, t)
         return StepResult(t, dt, mode, transition, failsafe, self.watchdog.active, est, reference,

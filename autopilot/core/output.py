@@ -13,6 +13,8 @@ process model use.
 - ``ardusub-rc``: the same inputs on RC_CHANNELS_OVERRIDE ch4/5/6 (no pilot gain there).
 - ``ardusub-passthrough``: each thruster's PWM straight on its RC channel (SERVOn_FUNCTION =
   RCINn on the vehicle); the thrust curve is compensated by the allocator itself.
+- ``ardusub-guided`` (:class:`GuidedOutput`): no allocation is sent; the kinematic law's V_c goes
+  to ArduSub's GUIDED velocity loop as SET_POSITION_TARGET_LOCAL_NED.
 """
 
 from __future__ import annotations
@@ -37,6 +39,7 @@ from autopilot.allocation.ardusub import (
 from autopilot.ardusub import outputs, rc
 from autopilot.link import encode
 from autopilot.state import Command
+from autopilot.vehicle import VehicleModel
 
 Array = NDArray[np.float64]
 
@@ -44,7 +47,12 @@ Array = NDArray[np.float64]
 @dataclass(frozen=True)
 class Setpoint:
     """One cycle's output: the message, the wrench it will produce, and the values sent
-    (normalised sticks in [-1, 1] or PWM in us, per channel)."""
+    (normalised sticks in [-1, 1] or PWM in us, per channel).
+
+    ``scaled``: the stage scaled the sticks down to fit full deflection; ``saturated``: the
+    actuators cannot give the commanded wrench (the allocation hit a thruster limit, or the
+    sticks were scaled). Only then is the shortfall a saturation for the law's anti-windup: the
+    small differences the message's resolution makes are not."""
 
     message: mavlink2.MAVLink_message | None
     achieved_tau: Array
@@ -52,6 +60,7 @@ class Setpoint:
     thrusts: Array
     scaled: bool = False
     allocation: AllocationResult | None = None
+    saturated: bool = False
 
 
 class _OutputStage:
@@ -138,7 +147,9 @@ class _MixerOutput(_OutputStage):
         sent = np.round(sticks / self.quantum) * self.quantum
         f, lat, yaw = (float(v) * self.gain for v in sent)
         thrusts = self._thrusts_from_inputs(MixerInputs(yaw=yaw, forward=f, lateral=lat))
-        return Setpoint(msg, self._matrix @ thrusts, tuple(float(v) for v in sent), thrusts, scaled)
+        saturated = scaled or (result is not None and result.ok and result.saturated)
+        return Setpoint(msg, self._matrix @ thrusts, tuple(float(v) for v in sent), thrusts, scaled,
+                        saturated=saturated)
 
 
 class ManualControlOutput(_MixerOutput):
@@ -192,19 +203,22 @@ class PassthroughOutput(_OutputStage):
             thrusts = np.zeros(len(self._channel_of))
         else:
             pwm = [int(p) for p in result.pwm]
-            achieved = np.asarray(result.wrench, dtype=float)
-            thrusts = np.asarray(result.thrusts, dtype=float)
+            # what the thrusters make of the integer pulses (the dead-band blend, rounding)
+            thrusts = self.allocator.layout.thrusts_from_pwm(np.asarray(pwm, dtype=float))
+            achieved = self.allocator.allocation_matrix @ thrusts
         enc = encode.passthrough_pwm(self.target_system, self.target_component, self.layout, pwm)
-        return Setpoint(enc.message, achieved, tuple(float(p) for p in pwm), thrusts)
+        saturated = result is not None and result.ok and result.saturated
+        return Setpoint(enc.message, achieved, tuple(float(p) for p in pwm), thrusts, saturated=saturated)
 
 
 OutputStage = ManualControlOutput | RcOverrideOutput | PassthroughOutput
 
-OUTPUT_STAGES = {
+OUTPUT_STAGES: dict[str, type] = {
     outputs.MANUAL: ManualControlOutput,
     outputs.RC: RcOverrideOutput,
     outputs.PASSTHROUGH: PassthroughOutput,
 }
+"""One class per output kind; ``ardusub-guided`` (``GuidedOutput``, below) is added after its class."""
 
 
 def build_output(kind: str, allocator: Allocator, target_system: int, *,
@@ -215,6 +229,8 @@ def build_output(kind: str, allocator: Allocator, target_system: int, *,
     by all kinds); an unknown kind raises ValueError."""
     if kind not in OUTPUT_STAGES:
         raise ValueError(f"output kind {kind!r}: expected one of {', '.join(OUTPUT_STAGES)}")
+    if kind == outputs.GUIDED:
+        raise ValueError(f"{kind} sends velocity targets, not an allocation: use build_output_model")
     if kind == outputs.PASSTHROUGH:
         return PassthroughOutput(allocator, target_system, channels=channels)
     if kind == outputs.MANUAL:
@@ -290,11 +306,86 @@ class AllocatedOutput:
 
 def build_output_model(kind: str, allocator: Allocator | None, target_system: int = 1, *,
                        pilot_gain: float = rc.PILOT_GAIN_DEFAULT,
-                       channels: tuple[int, ...] = outputs.PASSTHROUGH_CHANNELS_DEFAULT) -> OutputModel:
-    """``"ideal"`` (no allocator needed) or an ArduSub output kind over ``allocator``."""
+                       channels: tuple[int, ...] = outputs.PASSTHROUGH_CHANNELS_DEFAULT,
+                       model: VehicleModel | None = None) -> OutputModel:
+    """``"ideal"`` (no allocator needed) or an ArduSub output kind over ``allocator``
+    (``ardusub-guided`` uses ``model`` and ``allocator`` only for its achieved-wrench estimate)."""
     if kind == IdealActuator.kind:
         return IdealActuator()
+    if kind == outputs.GUIDED:
+        return GuidedOutput(target_system, allocator=allocator, model=model)
     if allocator is None:
         raise ValueError(f"output kind {kind!r} needs the vehicle's thruster allocation")
     stage = build_output(kind, allocator, target_system, pilot_gain=pilot_gain, channels=channels)
     return AllocatedOutput(allocator, stage, kind)
+
+
+class GuidedOutput:
+    """``ardusub-guided``: the kinematic law's V_c (body FRD u, v, r) as a GUIDED velocity and
+    yaw-rate target (SET_POSITION_TARGET_LOCAL_NED, MAV_FRAME_BODY_OFFSET_NED; see
+    :mod:`autopilot.ardusub.guided`). ArduSub's own velocity and attitude loops make the wrench,
+    so the dynamic law's tau is not sent.
+
+    The achieved wrench is not observable here: ArduSub's loop makes it. ``achieved_tau`` is the
+    model's estimate of it, the steady-state wrench of V_c: ``C(V_c) V_c + D(V_c) V_c``, what
+    ArduSub's loop must produce once the vehicle flies at V_c, limited by the thruster allocation
+    when an allocator is given (zeros without a ``model``). Why not the others:
+
+    - the dynamic law's tau is a stiff loop's transient that ArduSub does not fly (its loop is
+      far slower): fed to the EKF, it predicts accelerations the vehicle never has (tens of
+      rad/s^2 in yaw on a BlueROV2's small inertia) and the velocity measurements get gated;
+    - zeros predict a coasting vehicle that is in fact driven.
+
+    With it the EKF predicts nu relaxing to V_c at the damping rate, and the dynamic law (computed,
+    logged, never sent) sees a shortfall and freezes its integral (conditional anti-windup), so it
+    stays bounded. It is finite always. ``values`` are the (u, v, r) sent, at float32 resolution.
+    """
+
+    kind = outputs.GUIDED
+
+    def __init__(self, target_system: int, target_component: int = 1,
+                 allocator: Allocator | None = None, model: VehicleModel | None = None) -> None:
+        self.target_system = target_system
+        self.target_component = target_component
+        self.allocator = allocator
+        self.model = model
+        modes = outputs.VALID_MODES[outputs.GUIDED]
+        self.valid_modes: frozenset[int] | None = None if modes is None else frozenset(int(m) for m in modes)
+        n = 0 if allocator is None else len(allocator.layout.thrusters)
+        zero = np.zeros(3)
+        zero.setflags(write=False)
+        thrusts = np.zeros(n)
+        thrusts.setflags(write=False)
+        self._neutral = self._setpoint(0.0, 0.0, 0.0, zero, thrusts, None)
+
+    def _setpoint(self, u: float, v: float, r: float, achieved: Array, thrusts: Array,
+                  allocation: AllocationResult | None) -> Setpoint:
+        enc = encode.velocity_target(self.target_system, self.target_component, u, v, r)
+        sent = tuple(float(np.float32(x)) for x in (enc.message.vx, enc.message.vy, enc.message.yaw_rate))
+        return Setpoint(enc.message, achieved, sent, thrusts, allocation=allocation)
+
+    def command(self, command: Command) -> Setpoint:
+        """V_c as the velocity / yaw-rate target; the achieved wrench as in the class doc."""
+        velocity = np.asarray(command.velocity, dtype=float).reshape(-1)[:3]
+        u, v, r = (float(x) for x in velocity)
+        allocation: AllocationResult | None = None
+        thrusts = self._neutral.thrusts
+        achieved = np.zeros(3)
+        if self.model is not None and np.all(np.isfinite(velocity)):
+            hold = np.asarray(self.model.hydrodynamic_force(velocity), dtype=float)
+            if self.allocator is not None and np.all(np.isfinite(hold)):
+                allocation = self.allocator.allocate(hold)
+                hold = np.asarray(allocation.wrench, dtype=float)
+                thrusts = np.asarray(allocation.thrusts, dtype=float)
+                if not allocation.ok:
+                    hold = np.zeros(3)
+            if np.all(np.isfinite(hold)):
+                achieved = hold
+        return self._setpoint(u, v, r, achieved, thrusts, allocation)
+
+    def neutral(self) -> Setpoint:
+        """Zero velocity and zero yaw rate: ArduSub holds still (computed once)."""
+        return self._neutral
+
+
+OUTPUT_STAGES[outputs.GUIDED] = GuidedOutput

@@ -25,6 +25,7 @@ from dataclasses import dataclass
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
+from autopilot.ardusub.guided import VELOCITY_FRAME, VELOCITY_YAW_RATE_MASK
 from autopilot.ardusub.rc import (
     MANUAL_XYR_LIMIT,
     MANUAL_Z_NEUTRAL,
@@ -153,3 +154,21 @@ def passthrough_neutral(target_system: int, target_component: int,
     """Every passthrough thruster at 1500 us (stopped)."""
     return passthrough_pwm(target_system, target_component, layout,
                            [float(PWM_NEUTRAL)] * len(layout.channels)).message
+
+
+def velocity_target(target_system: int, target_component: int, u: float, v: float,
+                    yaw_rate: float) -> Encoded:
+    """SET_POSITION_TARGET_LOCAL_NED for ArduSub's GUIDED velocity submode (``ardusub-guided``):
+    body FRD velocity ``u`` forward, ``v`` starboard (m/s) and yaw rate ``yaw_rate`` (rad/s,
+    clockwise seen from above) in MAV_FRAME_BODY_OFFSET_NED, vz = 0 (depth held by ArduSub);
+    type_mask uses velocity and yaw rate, ignores position, acceleration and yaw
+    (:mod:`autopilot.ardusub.guided`). Non-finite input -> all zero (hold still), ``nonfinite``
+    set; time_boot_ms 0 (ArduSub ignores it)."""
+    vals = [float(u), float(v), float(yaw_rate)]
+    nonfinite = not all(math.isfinite(x) for x in vals)
+    if nonfinite:
+        vals = [0.0, 0.0, 0.0]
+    msg = mavlink2.MAVLink_set_position_target_local_ned_message(
+        0, target_system, target_component, VELOCITY_FRAME, VELOCITY_YAW_RATE_MASK,
+        0.0, 0.0, 0.0, vals[0], vals[1], 0.0, 0.0, 0.0, 0.0, 0.0, vals[2])
+    return Encoded(msg, False, nonfinite)

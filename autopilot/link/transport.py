@@ -72,6 +72,10 @@ class Recorder(Protocol):
     def write(self, raw: bytes) -> None: ...
 
 
+PacketTap = Callable[[bytes, bool], None]
+"""``tap(raw, inbound)``: one accepted inbound (True) or sent (False) packet; must not block."""
+
+
 class LinkError(ValueError):
     """An endpoint URL or setting is invalid."""
 
@@ -246,6 +250,8 @@ class MavlinkEndpoint(asyncio.DatagramProtocol):
         self.vehicle_sysid = settings.vehicle_sysid
         self.on_message = on_message
         self.recorder = recorder
+        self.packet_taps: list[PacketTap] = []
+        """More recorders that also want the direction (``autopilot.service.channel_tap``)."""
         self.mav = SafeSigningMAVLink(None, srcSystem=settings.source_system,
                                       srcComponent=settings.source_component)
         self.mav.robust_parsing = True
@@ -384,8 +390,12 @@ class MavlinkEndpoint(asyncio.DatagramProtocol):
                        sysid, self.vehicle_sysid, c.wrong_sysid)
             return
         c.packets_in += 1
-        if self.recorder is not None:
-            self.recorder.write(bytes(msg.get_msgbuf()))
+        if self.recorder is not None or self.packet_taps:
+            raw_in = bytes(msg.get_msgbuf())
+            if self.recorder is not None:
+                self.recorder.write(raw_in)
+            for tap in self.packet_taps:
+                tap(raw_in, True)
         name = msg.get_type()
         c.per_type[name] = c.per_type.get(name, 0) + 1
         if self.address.mode == "udpin":
@@ -484,6 +494,8 @@ class MavlinkEndpoint(asyncio.DatagramProtocol):
         self.counters.bytes_out += len(raw)
         if self.recorder is not None:
             self.recorder.write(raw)
+        for tap in self.packet_taps:
+            tap(raw, False)
         return True
 
     def send_threadsafe(self, msg: MAVLinkMessage) -> None:

@@ -27,19 +27,20 @@ import time
 from pathlib import Path
 
 import numpy as np
-from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from autopilot.core.autopilot import Autopilot, Health, StepResult
 from autopilot.core.modes import Mode
 from autopilot.link.decode import VehicleStatus
 from autopilot.link.tlog import TlogWriter
 from autopilot.link.transport import MavlinkEndpoint
+from autopilot.service.commands import CommandAnnouncer, SecurityNotices
 from autopilot.service.config import ServiceConfig
 from autopilot.service.cycle_log import CycleLog
 from autopilot.service.gcs import GcsLink, build_gcs_link
 from autopilot.service.reporting import CYCLE_COLUMNS, Reporter
 from autopilot.service.scheduler import ControlScheduler, LoopStats
 from autopilot.service.session import CLOCK_MESSAGES, VehicleSession
+from autopilot.service.streams import CHECK_PERIOD_S
 from autopilot.service.vehicle_clock import VehicleClock
 from autopilot.service.wiring import build_autopilot
 from autopilot.telemetry.publisher import TelemetryPublisher
@@ -71,6 +72,8 @@ class CompanionService:
         self._stop = asyncio.Event()
         self.last_result: StepResult | None = None
         self.gcs: GcsLink | None = build_gcs_link(self)
+        self.announcer = CommandAnnouncer(self.session.statustext)  # <= 1 STATUSTEXT/s on commands
+        self.security = SecurityNotices(config, self.session.statustext)
 
     # -- what the parts know, for callers and tests ------------------------------------------
 
@@ -142,7 +145,8 @@ class CompanionService:
 
     def reject_command(self, reason: str) -> None:
         """Answer a command that could not be read (not JSON, another schema, unknown name)."""
-        self.reporter.event(self._vehicle_time(time.monotonic()), "command", "invalid", f"rejected: {reason}")
+        cause = "rate_limited" if reason.startswith("rate limited") else "invalid"
+        self.reporter.event(self._vehicle_time(time.monotonic()), "command", cause, f"rejected: {reason}")
 
     def handle_command(self, command: str) -> bool:
         """An operator command (``<prefix>/command`` on Zenoh, see docs/telemetry.md): the core
@@ -152,7 +156,7 @@ class CompanionService:
         if reply.request is not None:
             self.session.request(reply.request)
         log.warning("operator command %s: %s", command, reply.detail)
-        self.session.statustext(f"UUV-AP {command}: {reply.detail}"[:50], mavlink2.MAV_SEVERITY_NOTICE)
+        self.announcer.announce(command, reply.detail, reply.accepted)
         self.reporter.event(t, "command", command, reply.detail)
         return reply.accepted
 
@@ -167,7 +171,8 @@ class CompanionService:
         (the nominal period unless deadlines were skipped)."""
         c0 = time.perf_counter()
         session = self.session
-        health = Health(local_now, session.last_state, session.link_alive(local_now))
+        health = Health(local_now, session.last_state, session.link_alive(local_now),
+                        rates_ok=session.rates_ok(local_now))
         if self.gcs is not None:
             self.gcs.supervise(local_now)
         result = self.core.step(t, dt or self.period, health)
@@ -201,6 +206,8 @@ class CompanionService:
             "bad_packets": int(link.get("bad_packets", 0)),
             "wrong_sysid": int(link.get("wrong_sysid", 0)),
             "unsigned": int(link.get("unsigned", 0)),
+            "bad_signature": int(link.get("bad_signature", 0)),
+            **self.security.counters(),
             "packets_out": int(link.get("packets_out", 0)),
             "overruns": self.stats.overruns, "cycles": self.stats.cycles,
             "failsafe_trips": core.watchdog.trips,
@@ -213,11 +220,16 @@ class CompanionService:
                              "estimator_resets": est.total_resets})
         telemetry = self.reporter.telemetry
         if telemetry is not None:
-            counters["telemetry_dropped"] = int(telemetry.counters.snapshot().get("dropped_queue_full", 0))
+            tc = telemetry.counters
+            counters.update({"telemetry_dropped": tc.dropped_queue_full, "commands": tc.commands,
+                             "bad_commands": tc.bad_commands, "commands_rate_limited": tc.rate_limited,
+                             "command_channel_off": tc.command_channel_off})
         loop = self.stats.summary()
         loop["rate_hz"] = self.config.rate
         loop["clock_rate"] = self.clock.rate
         loop["mission_progress"] = (core.mission.progress(t) if core.mission.engaged else 0.0)
+        loop.update({f"stream_{name}_hz": hz  # measured, vehicle clock (autopilot.service.streams)
+                     for name, hz in self.session.stream_rates(time.monotonic()).items()})
         vehicle = self.session.vehicle
         return StatusSample(
             t=t, seq=self.reporter.next_status_seq(), mode=core.mode.value,
@@ -235,17 +247,18 @@ class CompanionService:
             await self._sleep(1.0)
 
     async def _supervisor_task(self) -> None:
-        """Link bookkeeping at 2 Hz (the session), status at 1 Hz."""
+        """Link bookkeeping and stream checks every ``CHECK_PERIOD_S`` (the session), status at 1 Hz."""
         last_status = -math.inf
         while not self._stop.is_set():
             now = time.monotonic()
             self.session.supervise(now)
             if now - last_status >= 1.0:
                 last_status = now
+                self.security.tick(self.session.vehicle is not None)
                 sample = self.status(self._vehicle_time(now))
                 self.reporter.status(sample)
                 log.debug("status %s", sample)
-            await self._sleep(0.5)
+            await self._sleep(CHECK_PERIOD_S)
 
     async def _sleep(self, seconds: float) -> None:
         """Sleep ``seconds`` (local time) or until stopped; 0 still yields to the event loop."""
@@ -273,6 +286,7 @@ class CompanionService:
             self._close()
             return 1
         assert self.endpoint is not None
+        self.reporter.attach_link(self.endpoint)
         if self.gcs is not None:
             try:
                 await self.gcs.open(self.endpoint)
@@ -284,6 +298,8 @@ class CompanionService:
         log.info("MAVLink on %s (local %s:%d), sysid %d compid %d; controller %s at %.0f Hz",
                  self.config.link.url, *self.endpoint.local_address, self.config.link.source_system,
                  self.config.link.source_component, self.core.controller.name, self.config.rate)
+        tel = self.reporter.telemetry
+        self.security.at_start(None if tel is None else tel.serves_commands)
         tasks = [asyncio.create_task(self._heartbeat_task(), name="heartbeat"),
                  asyncio.create_task(self._supervisor_task(), name="supervisor"),
                  asyncio.create_task(self.scheduler.run(self._cycle, self._stop.is_set, self._sleep),
@@ -326,6 +342,7 @@ class CompanionService:
         self._close()
 
     def _close(self) -> None:
+        self.announcer.close()
         self.scheduler.close()
         if self.gcs is not None:
             self.gcs.close()

@@ -48,6 +48,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--no-telemetry", action="store_true", help="telemetry.enabled = false")
     parser.add_argument("--signing-key", metavar="HEX", help="MAVLink 2 signing key, 64 hex digits")
     parser.add_argument("--record", metavar="DIR", help="recording directory ('' = none)")
+    parser.add_argument("--foxglove", nargs="?", const="127.0.0.1:8765", metavar="HOST:PORT",
+                        help="serve the live view to Foxglove over its WebSocket protocol "
+                             "(default 127.0.0.1:8765; sets foxglove.listen)")
+    parser.add_argument("--no-mcap", action="store_true",
+                        help="no flight.mcap in the recording (recording.mcap = false)")
     parser.add_argument("--duration", type=float, help="stop after this many seconds (local time)")
 
 
@@ -77,6 +82,10 @@ def overrides_from_args(args: argparse.Namespace) -> dict[str, object]:
         o["telemetry.enabled"] = False
     if args.record is not None:
         o["recording.directory"] = args.record
+    if getattr(args, "foxglove", None) is not None:
+        o["foxglove.listen"] = args.foxglove
+    if getattr(args, "no_mcap", False):
+        o["recording.mcap"] = False
     return o
 
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import os
 from collections.abc import Mapping
 from dataclasses import dataclass, field
@@ -11,8 +12,16 @@ from typing import Any
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from autopilot.allocation import AllocationConfig
+from autopilot.ardusub.identity import GCS_SYSID_DEFAULT, VEHICLE_SYSID_DEFAULT
 from autopilot.ardusub.modes import ArduSubMode
-from autopilot.ardusub.outputs import DEFAULT_OUTPUT, OUTPUTS, PASSTHROUGH_CHANNELS_DEFAULT
+from autopilot.ardusub.outputs import (
+    COMPANION_SYSID_KINDS,
+    DEFAULT_OUTPUT,
+    OUTPUTS,
+    PASSTHROUGH_CHANNELS_DEFAULT,
+    START_MODES,
+    VALID_MODES,
+)
 from autopilot.ardusub.rc import PILOT_GAIN_DEFAULT, RC_OVERRIDE_CHANNELS
 from autopilot.config import ConfigError, Section, config_file, load_yaml
 from autopilot.control.registry import build_controller, controller_names, load_gains
@@ -21,6 +30,7 @@ from autopilot.estimation import EstimatorConfig, load_estimator_config
 from autopilot.guidance import ReferencePath, load_path
 from autopilot.link.transport import LinkSettings
 from autopilot.service.gcs import GCS_TIMEOUT_DEFAULT, LOSS_ACTIONS, GcsSettings, parse_host_port
+from autopilot.service.streams import DEFAULT_MIN_RATES
 from autopilot.telemetry.publisher import TelemetrySettings
 from autopilot.vehicle import VehicleModel, load_vehicle
 
@@ -30,7 +40,12 @@ class OutputConfig:
     """Section ``output``: the stage kind (``autopilot.core.output.OUTPUT_STAGES``), ArduSub's pilot
     gain (MANUAL_CONTROL only, in (0, 1]), the RC channels of passthrough, the flight mode to
     request, whether to arm at start / disarm on exit, and the pilot's stick dead band (fraction of
-    full stick; a GCS stick beyond it takes control from the core)."""
+    full stick; a GCS stick beyond it takes control from the core).
+
+    ``mode`` defaults to the kind's flight mode (``autopilot.ardusub.outputs.START_MODES``: MANUAL;
+    GUIDED for ``ardusub-guided``). For ``ardusub-guided``, ``mavlink.source_system`` defaults to
+    the vehicle's sysid (``mavlink.vehicle_sysid``) instead of the GCS sysid 255: it sends as the
+    vehicle's companion (component 191). Another mode or sysid given with it is an error."""
 
     kind: str = DEFAULT_OUTPUT
     pilot_gain: float = PILOT_GAIN_DEFAULT
@@ -74,6 +89,14 @@ class ServiceConfig:
     vehicle_model: VehicleModel
     path: ReferencePath
     gcs: GcsSettings = field(default_factory=GcsSettings)
+    min_rates: dict[str, float] = field(default_factory=dict)
+    """``mavlink.min_rates``: message name -> the minimum rate (Hz, vehicle clock) the estimator
+    needs; below it, the MEASUREMENT_RATE_LOW failsafe (``autopilot.service.streams``)."""
+    record_mcap: bool = True
+    """``recording.mcap``: write ``flight.mcap`` in the run directory (``autopilot.service.channel_tap``)."""
+    foxglove: tuple[str, int] | None = None
+    """``foxglove.listen`` (HOST:PORT, "" = off): serve the live view over the Foxglove WebSocket
+    protocol (``autopilot.telemetry.foxglove``)."""
 
     def model(self) -> VehicleModel:
         """The vehicle model named by ``vehicle`` (loaded once, at validation)."""
@@ -90,6 +113,23 @@ def _range(sec: Section, name: str) -> tuple[float, float]:
     if lo >= hi:
         raise sec.error(name, f"expected [min, max] with min < max, got [{lo}, {hi}]")
     return lo, hi
+
+
+def _min_rates(mav: Section, streams: Mapping[str, float]) -> dict[str, float]:
+    """``mavlink.min_rates`` (name -> Hz): each a MAVLink message asked for in ``streams``, at a
+    minimum in [0, its asked rate]; absent, ``DEFAULT_MIN_RATES`` for the streams asked for."""
+    if not mav.has("min_rates"):
+        return {n: hz for n, hz in DEFAULT_MIN_RATES.items() if streams.get(n, 0.0) > 0}
+    sec = mav.take_section("min_rates")
+    out: dict[str, float] = {}
+    for name in list(sec.keys()):
+        if not hasattr(mavlink2, f"MAVLINK_MSG_ID_{name}"):
+            raise sec.error(name, "not a MAVLink message name")
+        if streams.get(name, 0.0) <= 0:
+            raise sec.error(name, "not asked for in mavlink.streams: its rate is not measured")
+        out[name] = sec.take_float(name, min=0.0, max=streams[name])
+    sec.done()
+    return out
 
 
 def service_config_from_mapping(data: Mapping[str, Any], source: str) -> ServiceConfig:
@@ -112,6 +152,7 @@ def service_config_from_mapping(data: Mapping[str, Any], source: str) -> Service
     for name in streams:
         if not hasattr(mavlink2, f"MAVLINK_MSG_ID_{name}"):
             raise streams_sec.error(name, "not a MAVLink message name")
+    min_rates = _min_rates(mav, streams)
     gcs_listen = mav.take_str("gcs_listen", "")
     if gcs_listen:
         try:
@@ -120,6 +161,7 @@ def service_config_from_mapping(data: Mapping[str, Any], source: str) -> Service
             raise mav.error("gcs_listen", str(exc)) from None
     gcs = GcsSettings(gcs_listen, mav.take_float("gcs_timeout", GCS_TIMEOUT_DEFAULT, min=0.5, max=60.0),
                       mav.take_str("gcs_loss_action", "neutral", choices=LOSS_ACTIONS))
+    sysid_given = mav.has("source_system")
     link = LinkSettings.from_section(mav)
 
     ctl = root.take_section("control")
@@ -150,11 +192,29 @@ def service_config_from_mapping(data: Mapping[str, Any], source: str) -> Service
     if any(c < 1 or c > RC_OVERRIDE_CHANNELS for c in channels):
         raise out.error("passthrough_channels",
                         f"RC channels are 1..{RC_OVERRIDE_CHANNELS}, got {list(channels)}")
-    mode_name = out.take_str("mode", "MANUAL", choices=[m.name for m in ArduSubMode])
+    # The defaults follow the kind: the flight mode it flies in, and (for the companion kinds) the
+    # vehicle's own sysid instead of the GCS sysid. A mismatch given explicitly is an error.
+    mode_name = out.take_str("mode", START_MODES[kind].name, choices=[m.name for m in ArduSubMode])
+    valid = VALID_MODES.get(kind)
+    if kind in COMPANION_SYSID_KINDS and valid is not None and ArduSubMode[mode_name] not in valid:
+        raise out.error("mode", f"output.kind {kind} flies in "
+                                f"{', '.join(sorted(m.name for m in valid))} only, got {mode_name}; "
+                                f"remove the key to take the kind's default")
     output = OutputConfig(kind, gain, channels, ArduSubMode[mode_name], out.take_bool("arm", True),
                           out.take_bool("disarm_on_exit", True),
                           out.take_float("pilot_dead_band", 0.05, min=0.0, max=0.5))
     out.done()
+    if kind in COMPANION_SYSID_KINDS:
+        own = link.vehicle_sysid if link.vehicle_sysid is not None else VEHICLE_SYSID_DEFAULT
+        if not sysid_given:
+            link = dataclasses.replace(link, source_system=own)
+        elif link.source_system != own:
+            gcs_note = " (ArduSub's GCS sysid, SYSID_MYGCS)" if link.source_system == GCS_SYSID_DEFAULT else ""
+            raise mav.error("source_system",
+                            f"output.kind {kind} sends as the vehicle's companion: source_system must "
+                            f"be the vehicle's sysid {own} (mavlink.vehicle_sysid), got "
+                            f"{link.source_system}{gcs_note}; remove the key to take that default and "
+                            f"leave the GCS sysid to the pilot's ground station")
 
     mis = root.take_section("mission")
     mission_path = mis.take_str("path", "paper_circle")
@@ -185,7 +245,11 @@ def service_config_from_mapping(data: Mapping[str, Any], source: str) -> Service
     recording_dir = rec.take_str("directory", "runs")
     record_tlog = rec.take_bool("tlog", True)
     record_cycles = rec.take_bool("cycle_log", True)
+    record_mcap = rec.take_bool("mcap", True)
     rec.done()
+    fox = root.take_section("foxglove")
+    foxglove = _foxglove_address(fox, fox.take_str("listen", ""))
+    fox.done()
     root.done()
     return ServiceConfig(
         source=source, vehicle=vehicle, link=link, heartbeat_timeout=heartbeat_timeout,
@@ -194,8 +258,21 @@ def service_config_from_mapping(data: Mapping[str, Any], source: str) -> Service
         mission_frame=mission_frame, state_timeout=state_timeout,
         geofence=Geofence(enabled, x0, x1, y0, y1), telemetry=telemetry,
         recording_dir=recording_dir, record_tlog=record_tlog, record_cycles=record_cycles,
-        vehicle_model=model, path=path, gcs=gcs,
+        vehicle_model=model, path=path, gcs=gcs, min_rates=min_rates,
+        record_mcap=record_mcap, foxglove=foxglove,
     )
+
+
+def _foxglove_address(sec: Section, text: str) -> tuple[str, int] | None:
+    """``foxglove.listen``: "" (off) or HOST:PORT (``autopilot.telemetry.foxglove.parse_address``)."""
+    if not text:
+        return None
+    from autopilot.telemetry.foxglove import parse_address
+
+    try:
+        return parse_address(text)
+    except ValueError as exc:
+        raise sec.error("listen", str(exc)) from exc
 
 
 def load_service_config(path: str | os.PathLike[str] | None = None,

@@ -4,7 +4,9 @@
 - Zenoh telemetry (``autopilot.telemetry``): the state every cycle, events on change, the
   status at 1 Hz; publishing only queues (a worker thread sends);
 - the recorders: ``cycles.csv`` (one row per control cycle) and the tlog (every packet in and
-  out, written by the link endpoint).
+  out, written by the link endpoint);
+- ``flight.mcap`` and the Foxglove live view (``autopilot.service.channel_tap``): the same
+  cycles, status, events and raw packets as typed channels, encoded in a writer thread.
 """
 
 from __future__ import annotations
@@ -20,8 +22,11 @@ from autopilot.core.autopilot import StepResult
 from autopilot.core.modes import Mode, ModeTransition
 from autopilot.core.safety import Transition
 from autopilot.link.tlog import TlogWriter
+from autopilot.link.transport import MavlinkEndpoint
+from autopilot.service.channel_tap import ChannelTap
 from autopilot.service.config import ServiceConfig
 from autopilot.service.cycle_log import CycleLog
+from autopilot.telemetry.channels import CycleRecord
 from autopilot.telemetry.publisher import TelemetryPublisher
 from autopilot.telemetry.schema import EventSample, StateSample, StatusSample
 from autopilot.vehicle.model import wrap_angle
@@ -51,6 +56,7 @@ class Reporter:
                           if config.telemetry.enabled else None)
         self.tlog: TlogWriter | None = None
         self.cycle_log: CycleLog | None = None
+        self.channels: ChannelTap | None = None
         self._seq = 0
         self._status_seq = 0
         self._event_seq = 0
@@ -63,8 +69,17 @@ class Reporter:
                 self.tlog = TlogWriter(run_dir / "service.tlog")
             if self.config.record_cycles:
                 self.cycle_log = CycleLog(run_dir / "cycles.csv", CYCLE_COLUMNS)
+        mcap_path = run_dir / "flight.mcap" if run_dir is not None and self.config.record_mcap else None
+        if mcap_path is not None or self.config.foxglove is not None:
+            self.channels = ChannelTap(mcap_path, self.config.foxglove)
+            self.channels.start()
         if self.telemetry is not None:
             self.telemetry.start()
+
+    def attach_link(self, endpoint: MavlinkEndpoint | None) -> None:
+        """Tap the endpoint's raw packets, both directions, for ``/mavlink/in`` and ``/mavlink/out``."""
+        if endpoint is not None and self.channels is not None:
+            endpoint.packet_taps.append(self.channels.write)
 
     def close(self) -> None:
         """Flush and close the recorders and the telemetry session."""
@@ -72,19 +87,27 @@ class Reporter:
             self.tlog.close()
         if self.cycle_log is not None:
             self.cycle_log.close()
+        if self.channels is not None:
+            self.channels.close()
         if self.telemetry is not None:
             self.telemetry.close()
 
     def event(self, t: float, event: str, cause: str = "", detail: str = "") -> None:
         """One event on ``<prefix>/events`` (vehicle time t, s)."""
-        if self.telemetry is not None:
+        if self.telemetry is not None or self.channels is not None:
             self._event_seq += 1
-            self.telemetry.publish_event(EventSample(t, self._event_seq, event, cause, detail))
+            sample = EventSample(t, self._event_seq, event, cause, detail)
+            if self.telemetry is not None:
+                self.telemetry.publish_event(sample)
+            if self.channels is not None:
+                self.channels.event(sample)
 
     def status(self, sample: StatusSample) -> None:
         """The 1 Hz status on ``<prefix>/status``."""
         if self.telemetry is not None:
             self.telemetry.publish_status(sample)
+        if self.channels is not None:
+            self.channels.status(sample)
 
     def next_status_seq(self) -> int:
         """The sequence number of the next status sample."""
@@ -132,13 +155,21 @@ class Reporter:
         v_c = command.velocity if command is not None else zero
         tau = result.tau_sent
         failsafe = bool(result.causes) and result.mode is Mode.FAILSAFE
-        if self.telemetry is not None:
+        if self.telemetry is not None or self.channels is not None:
             internals = ({k: np.asarray(v, dtype=float) for k, v in command.internals.items()
                           if np.size(v) == 3} if command is not None else {})
-            self.telemetry.publish_state(StateSample(
+            sample = StateSample(
                 t=t, seq=self._seq, eta=eta, nu=nu, eta_ref=eta_ref, eta_ref_dot=eta_ref_dot,
                 error=error, v_c=v_c, tau=tau, thrust=setpoint.thrusts,
-                output=np.asarray(setpoint.values, dtype=float), internals=internals))
+                output=np.asarray(setpoint.values, dtype=float), internals=internals)
+            if self.telemetry is not None:
+                self.telemetry.publish_state(sample)
+            if self.channels is not None:
+                self.channels.cycle(CycleRecord(
+                    sample, setpoint.achieved_tau,
+                    setpoint.message.get_type() if setpoint.message is not None else "",
+                    setpoint.scaled, result.mode.value, result.engaged, failsafe,
+                    tuple(sorted(c.value for c in result.causes))))
         if self.cycle_log is not None:
             self.cycle_log.write([t, *eta, *nu, *eta_ref, *v_c, *tau, *setpoint.achieved_tau,
                                   float(result.engaged), float(failsafe),

@@ -26,6 +26,7 @@ from autopilot.link.decode import VehicleStatus, decode_heartbeat, decode_measur
 from autopilot.link.tlog import TlogWriter
 from autopilot.link.transport import MavlinkEndpoint
 from autopilot.service.config import ServiceConfig
+from autopilot.service.streams import StreamMonitor
 from autopilot.service.vehicle_clock import VehicleClock
 
 log = logging.getLogger("autopilot.service")
@@ -38,7 +39,8 @@ RECONFIGURE_AFTER_S = 2.0
 
 
 class VehicleSession:
-    """One vehicle's MAVLink session for ``core``; ``open()`` it, then ``supervise()`` at 2 Hz."""
+    """One vehicle's MAVLink session for ``core``; ``open()`` it, then ``supervise()`` every 0.1 s
+    (``autopilot.service.streams.CHECK_PERIOD_S``)."""
 
     def __init__(self, config: ServiceConfig, core: Autopilot, clock: VehicleClock,
                  on_reboot: Callable[[], None] | None = None) -> None:
@@ -54,6 +56,8 @@ class VehicleSession:
         self.counters: dict[str, int] = {"measurements_rejected": 0, "vehicle_reboots": 0,
                                          "reconnects": 0, "acks": 0, "nacks": 0}
         self._last_stream_request = -math.inf
+        self.streams = StreamMonitor(config.streams, config.min_rates)
+        self.counters.update({"stream_rerequests": 0, "stream_shortfalls": 0})
         self._clock_reboots_seen = 0
         self._started = False
 
@@ -73,6 +77,7 @@ class VehicleSession:
         """One message from the vehicle (already filtered by sysid and signing)."""
         now = time.monotonic()
         mtype = msg.get_type()
+        self.streams.arrived(mtype, now)
         if mtype == "HEARTBEAT":
             status = decode_heartbeat(msg)
             if status is not None:
@@ -103,6 +108,7 @@ class VehicleSession:
         self.counters["vehicle_reboots"] += 1
         log.warning("vehicle clock went backwards: vehicle restarted; re-initialising")
         self.core.vehicle_rebooted()
+        self.streams.reset()
         self._last_stream_request = -math.inf
         if self.on_reboot is not None:
             self.on_reboot()
@@ -148,6 +154,7 @@ class VehicleSession:
         for name, rate in self.config.streams.items():
             self.send(commands.request_message_interval(ts, tc, name, rate))
         self._last_stream_request = now
+        self.streams.requested(now)
         if not self._started:
             self._started = True
             for request in self.core.start_requests():
@@ -160,7 +167,7 @@ class VehicleSession:
         return self.last_heartbeat is not None and now - self.last_heartbeat < self.config.link_timeout
 
     def supervise(self, now: float) -> None:
-        """Link bookkeeping (2 Hz): configure the vehicle when the link comes up, say when it
+        """Link bookkeeping (every 0.1 s): configure the vehicle when the link comes up, say when it
         goes, ask for the streams again when the state stops."""
         alive = self.link_alive(now)
         if alive and not self.link_up:
@@ -175,3 +182,38 @@ class VehicleSession:
         elif alive and (self.last_state is None or now - self.last_state > RECONFIGURE_AFTER_S) \
                 and now - self._last_stream_request > RECONFIGURE_AFTER_S:
             self.configure_vehicle(now)
+        if self.link_up:
+            self.check_streams(now)
+
+    # -- stream ownership (autopilot/service/streams.py) ----------------------------------------
+
+    def _clock_rate(self) -> float:
+        return self.clock.rate if self.clock.fitted else 1.0
+
+    def check_streams(self, now: float) -> None:
+        """Ask again, with SET_MESSAGE_INTERVAL, for every stream below 90% of its asked rate at
+        local time ``now`` (s): someone on the link (a GCS's REQUEST_DATA_STREAM) took it over.
+        A STATUSTEXT once per episode, a log line at most every 5 s."""
+        check = self.streams.check(now, self._clock_rate())
+        ts, tc = self.target()
+        for short in check.short:
+            self.send(commands.request_message_interval(ts, tc, short.name, short.asked_hz))
+            self.streams.requested(now, (short.name,))
+            self.counters["stream_rerequests"] += 1
+            if short.new_episode:
+                self.counters["stream_shortfalls"] += 1
+                self.statustext(f"UUV-AP {short.name} {short.measured_hz:.0f}/{short.asked_hz:.0f}"
+                                f" Hz: asked again"[:50], mavlink2.MAV_SEVERITY_WARNING)
+            if short.log:
+                log.warning("%s arrives at %.1f Hz, asked %.1f Hz (a GCS or router on the link "
+                            "reset it?): asking again", short.name, short.measured_hz, short.asked_hz)
+        for name in check.recovered:
+            log.info("%s back at %.1f Hz", name, self.streams.rate(name, now, self._clock_rate()))
+
+    def rates_ok(self, now: float) -> bool:
+        """Every stream with a minimum rate (``mavlink.min_rates``) arrives at it (local ``now``, s)."""
+        return self.streams.rates_ok(now, self._clock_rate())
+
+    def stream_rates(self, now: float) -> dict[str, float]:
+        """The measured rate of every stream asked for (Hz, vehicle clock), at local ``now`` (s)."""
+        return self.streams.rates(now, self._clock_rate())

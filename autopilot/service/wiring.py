@@ -23,7 +23,7 @@ def build_autopilot(config: ServiceConfig) -> Autopilot:
     allocator = load_allocator(config.vehicle, config.allocation)
     output = build_output_model(config.output.kind, allocator, config.link.vehicle_sysid or 1,
                                 pilot_gain=config.output.pilot_gain,
-                                channels=config.output.passthrough_channels)
+                                channels=config.output.passthrough_channels, model=model)
     return Autopilot(
         controller=build_controller(config.controller, model, config.gains),
         mission=Mission(config.path, config.mission_frame),

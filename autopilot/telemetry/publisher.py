@@ -29,6 +29,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from autopilot.config import Section
+from autopilot.telemetry.access import CommandAccess, TokenBucket, acl_config, command_access_from_section
 from autopilot.telemetry.schema import (
     BINARY_STATE_ENCODING,
     DEFAULT_PREFIX,
@@ -66,6 +67,9 @@ class TelemetrySettings:
     encoding: str = "json"
     queue_size: int = 256
     passthrough: Mapping[str, Any] = field(default_factory=dict)
+    command_access: CommandAccess = field(default_factory=CommandAccess)
+    """Who may put on ``<prefix>/command`` (``autopilot.telemetry.access``); by default nobody:
+    the command key is not served."""
 
     def __post_init__(self) -> None:
         TelemetryKeys(self.prefix)
@@ -79,7 +83,8 @@ class TelemetrySettings:
     @staticmethod
     def from_section(section: Section) -> TelemetrySettings:
         """Read a config section (keys: enabled, prefix, mode, listen, connect, encoding,
-        queue_size, tls, usrpwd, access_control, zenoh); ``done()`` rejects unknown keys."""
+        queue_size, tls, usrpwd, access_control, zenoh, and the operator channel's operators,
+        operator_certs, command_rate, command_burst); ``done()`` rejects unknown keys."""
         def endpoints(name: str, default: list[str]) -> tuple[str, ...]:
             values = section.take_list(name, default)
             if not all(isinstance(v, str) and "/" in v for v in values):
@@ -98,6 +103,7 @@ class TelemetrySettings:
         encoding = section.take_str("encoding", "json", choices=ENCODINGS)
         queue_size = section.take_int("queue_size", 256, min=1, max=100_000)
         passthrough: dict[str, Any] = {}
+        given: dict[str, Any] = {}
         for name, path in (("tls", "transport/link/tls"), ("usrpwd", "transport/auth/usrpwd"),
                            ("access_control", "access_control")):
             value = section.take_raw(name, None)
@@ -105,17 +111,22 @@ class TelemetrySettings:
                 if not isinstance(value, dict):
                     raise section.error(name, f"expected a mapping, got {value!r}")
                 passthrough[path] = value
+                given[name] = value
+        access = command_access_from_section(section, given.get("usrpwd"), given.get("tls"), listen,
+                                             given.get("access_control"))
         extra = section.take_raw("zenoh", None)
         if extra is not None:
             if not isinstance(extra, dict) or not all(isinstance(k, str) for k in extra):
                 raise section.error("zenoh", "expected a mapping of Zenoh config paths to values")
             passthrough.update(extra)
         section.done()
-        return TelemetrySettings(enabled, prefix, mode, listen, connect, encoding, queue_size, passthrough)
+        return TelemetrySettings(enabled, prefix, mode, listen, connect, encoding, queue_size, passthrough,
+                                 access)
 
 
 def zenoh_config(settings: TelemetrySettings) -> Any:
-    """The ``zenoh.Config`` of ``settings``: mode, listen, connect, passthrough, multicast off."""
+    """The ``zenoh.Config`` of ``settings``: mode, listen, connect, passthrough, the operator
+    channel's access control (when commands are served), multicast off."""
     import zenoh
 
     cfg = zenoh.Config()
@@ -124,6 +135,8 @@ def zenoh_config(settings: TelemetrySettings) -> Any:
     cfg.insert_json5("connect/endpoints", json.dumps(list(settings.connect)))
     for path, value in settings.passthrough.items():
         cfg.insert_json5(path, json.dumps(value))
+    if settings.command_access.served:  # after the passthrough: nothing passed through loosens it
+        cfg.insert_json5("access_control", json.dumps(acl_config(settings.prefix, settings.command_access)))
     # Last, so nothing passed through can turn it back on (docs/ardusub.md: never multicast here).
     cfg.insert_json5("scouting/multicast/enabled", "false")
     return cfg
@@ -142,6 +155,8 @@ class PublisherCounters:
     queries: int = 0
     commands: int = 0
     bad_commands: int = 0
+    rate_limited: int = 0
+    command_channel_off: int = 0
 
     def snapshot(self) -> dict[str, int]:
         return dict(self.__dict__)
@@ -171,6 +186,11 @@ class TelemetryPublisher:
         self._latest: dict[str, tuple[bytes, str]] = {}
         self._on_command = on_command
         self._on_bad_command = on_bad_command
+        access = settings.command_access
+        self._bucket = TokenBucket(access.rate, access.burst)
+        self._limiting = False  # inside a refused burst: one event per burst
+        self.serves_commands = on_command is not None and access.served
+        self.counters.command_channel_off = int(on_command is not None and not access.served)
         self.error: str | None = None if settings.enabled else "telemetry disabled by config"
 
     # ----------------------------------------------------------------- caller side (never blocks)
@@ -269,7 +289,7 @@ class TelemetryPublisher:
             }
             pubs["_queryable"] = session.declare_queryable(self.keys.latest, self._answer_query)
             pubs["_token"] = session.liveliness().declare_token(self.keys.alive)
-            if self._on_command is not None:
+            if self.serves_commands:
                 pubs["_commands"] = session.declare_subscriber(self.keys.command, self._command)
         except Exception as exc:
             self.error = f"cannot declare telemetry keys: {exc}"
@@ -280,10 +300,31 @@ class TelemetryPublisher:
         log.info("telemetry on Zenoh: %s mode, listen %s, connect %s, prefix %s, %s", self.settings.mode,
                  list(self.settings.listen), list(self.settings.connect), self.settings.prefix,
                  self.settings.encoding)
+        if self.serves_commands:
+            log.info("operator commands on %s: %s", self.keys.command, self.settings.command_access.reason)
+        elif self._on_command is not None:
+            log.warning("operator commands OFF: %s", self.settings.command_access.reason)
         return pubs
 
     def _command(self, sample: Any) -> None:
-        """Runs on a Zenoh thread: decode an operator command and hand it to ``on_command``."""
+        """Runs on a Zenoh thread: rate limit, decode an operator command and hand it to
+        ``on_command``. Past the token bucket a command is only counted; the first refusal of a
+        burst is reported once (``on_bad_command``), the next accepted command ends the burst."""
+        if not self._bucket.take():
+            self.counters.rate_limited += 1
+            if not self._limiting:
+                self._limiting = True
+                access = self.settings.command_access
+                reason = f"rate limited (over {access.rate:g}/s, burst {access.burst})"
+                log.warning("telemetry: commands on %s %s: refusing until the rate drops",
+                            self.keys.command, reason)
+                if self._on_bad_command is not None:
+                    try:
+                        self._on_bad_command(reason)
+                    except Exception:
+                        log.exception("telemetry: bad-command handler failed")
+            return
+        self._limiting = False
         try:
             command = decode_command(sample.payload.to_bytes())
         except SchemaError as exc:

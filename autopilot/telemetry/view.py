@@ -1,11 +1,14 @@
 """The ``telemetry`` subcommand: a live terminal view (or raw JSON lines) of the service's Zenoh stream.
 
 ``uuv-autopilot telemetry [--connect tcp/127.0.0.1:7447] [--prefix uuv/bluerov2] [--json]
-[--duration S] [--count N]`` connects as a Zenoh client (multicast scouting off) to the service's
-endpoint and subscribes to ``<prefix>/**``. The live view redraws a text panel (state, tracking
-error, thrusters, status, last event) at most 5 times a second with ANSI clear-screen codes when
-stdout is a terminal, and prints one summary line per second otherwise; ``--json`` prints every
-record as one JSON line (binary state records converted to the schema's JSON form).
+[--duration S] [--count N] [--command NAME] [--user U (--password-file F | --password P)]
+[--tls-ca CA --tls-cert CERT --tls-key KEY]`` connects as a Zenoh client (multicast scouting
+off) to the service's endpoint and subscribes to ``<prefix>/**``. The live view redraws a text
+panel (state, tracking error, thrusters, status, last event) at most 5 times a second with ANSI
+clear-screen codes when stdout is a terminal, and prints one summary line per second otherwise;
+``--json`` prints every record as one JSON line (binary state records converted to the schema's
+JSON form). ``--command`` needs an operator's credentials (the service serves the command key to
+its ``telemetry.operators`` only: docs/telemetry.md); passwords are never printed.
 
 :class:`TelemetrySubscriber` is also the client that tests and the demo use: its Zenoh callback
 runs on a Zenoh thread and only puts records on a thread-safe queue (or, with
@@ -17,12 +20,15 @@ from __future__ import annotations
 import argparse
 import asyncio
 import contextlib
+import getpass
 import json
 import logging
 import math
+import os
 import queue
 import sys
 import time
+from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
@@ -70,11 +76,12 @@ class TelemetrySubscriber:
     """A Zenoh client session subscribed to ``<prefix>/**``; decoded records land on ``records``."""
 
     def __init__(self, connect: str = DEFAULT_LISTEN, prefix: str = DEFAULT_PREFIX, *,
-                 maxsize: int = 10_000) -> None:
+                 maxsize: int = 10_000, auth: Mapping[str, Any] | None = None) -> None:
         import zenoh
 
         self.keys = TelemetryKeys(prefix)
-        settings = TelemetrySettings(prefix=prefix, mode="client", listen=(), connect=(connect,))
+        settings = TelemetrySettings(prefix=prefix, mode="client", listen=(), connect=(connect,),
+                                     passthrough=dict(auth or {}))
         self.session = zenoh.open(zenoh_config(settings))  # raises zenoh.ZError when unreachable
         self.records: queue.Queue[Received] = queue.Queue(maxsize)
         self.decode_errors = 0
@@ -225,8 +232,50 @@ def send_command(subscriber: TelemetrySubscriber, command: str, timeout: float =
         if isinstance(rec, EventSample) and rec.event == "command" and rec.cause == command:
             print(f"{command}: {rec.detail}")
             return 0 if rec.detail.startswith("accepted") else 1
-    print(f"{command}: no answer from the service in {timeout:g} s", file=sys.stderr)
+    print(f"{command}: no answer from the service in {timeout:g} s (it obeys operators only: "
+          "log in as one of its telemetry.operators, and check its log for 'operator commands')",
+          file=sys.stderr)
     return 1
+
+
+def client_auth(user: str | None = None, password: str | None = None, *, tls_ca: str | None = None,
+                tls_cert: str | None = None, tls_key: str | None = None) -> dict[str, Any]:
+    """The Zenoh config paths a client logs in with: ``transport/auth/usrpwd`` (user, password)
+    and/or ``transport/link/tls`` (the CA to check the service with; a certificate and key of our
+    own for mutual TLS). Raises ValueError for half a credential."""
+    out: dict[str, Any] = {}
+    if (user is None) != (password is None):
+        raise ValueError("give both a user and a password (--user with --password-file or --password)")
+    if user is not None:
+        out["transport/auth/usrpwd"] = {"user": user, "password": password}
+    if (tls_cert is None) != (tls_key is None):
+        raise ValueError("give both --tls-cert and --tls-key")
+    tls: dict[str, Any] = {}
+    if tls_ca is not None:
+        tls["root_ca_certificate"] = tls_ca
+    if tls_cert is not None:
+        tls.update(connect_certificate=tls_cert, connect_private_key=tls_key, enable_mtls=True)
+    if tls:
+        out["transport/link/tls"] = tls
+    return out
+
+
+def _password(args: argparse.Namespace) -> str | None:
+    """The password of ``--password-file`` (first line), ``--password``, ``$UUV_ZENOH_PASSWORD``
+    or a prompt (on a terminal); never printed."""
+    if args.user is None:
+        return None
+    if args.password_file is not None:
+        with open(args.password_file, encoding="utf-8") as f:
+            return f.readline().rstrip("\r\n")
+    if args.password is not None:
+        return str(args.password)
+    env = os.environ.get("UUV_ZENOH_PASSWORD")
+    if env is not None:
+        return env
+    if sys.stdin.isatty():
+        return getpass.getpass(f"Zenoh password for {args.user}: ")
+    raise ValueError("--user needs --password-file, --password or $UUV_ZENOH_PASSWORD")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -237,18 +286,34 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--duration", type=float, default=None, metavar="S", help="stop after S seconds")
     parser.add_argument("--count", type=int, default=None, metavar="N", help="stop after N state records")
     parser.add_argument("--command", choices=COMMANDS,
-                        help="send this operator command to the service, print its answer, exit")
+                        help="send this operator command to the service, print its answer, exit "
+                             "(needs an operator's credentials: --user and a password, or --tls-cert)")
+    auth = parser.add_argument_group("credentials (Zenoh usrpwd or mutual TLS)")
+    auth.add_argument("--user", help="Zenoh user name (the service's usrpwd dictionary)")
+    auth.add_argument("--password-file", metavar="FILE", help="file whose first line is the password")
+    auth.add_argument("--password", help="the password (visible to other local users in the process "
+                                         "list: prefer --password-file or $UUV_ZENOH_PASSWORD)")
+    auth.add_argument("--tls-ca", metavar="PEM", help="CA certificate to check the service's certificate")
+    auth.add_argument("--tls-cert", metavar="PEM", help="our certificate, for mutual TLS (tls/ endpoint)")
+    auth.add_argument("--tls-key", metavar="PEM", help="our certificate's private key")
 
 
 def run(args: argparse.Namespace) -> int:
     try:
-        subscriber = TelemetrySubscriber(args.connect, args.prefix)
+        auth = client_auth(args.user, _password(args), tls_ca=args.tls_ca, tls_cert=args.tls_cert,
+                           tls_key=args.tls_key)
+    except (ValueError, OSError) as exc:
+        print(f"telemetry: {exc}", file=sys.stderr)
+        return 2
+    try:
+        subscriber = TelemetrySubscriber(args.connect, args.prefix, auth=auth)
     except ValueError as exc:
         print(f"telemetry: {exc}", file=sys.stderr)
         return 2
     except Exception as exc:  # zenoh.ZError: nothing listens there
         print(f"telemetry: cannot connect to {args.connect}: {exc}\n"
-              "is the service running (uuv-autopilot run), and is this its endpoint?", file=sys.stderr)
+              "is the service running (uuv-autopilot run), is this its endpoint, and do its "
+              "credentials (--user/--password-file, --tls-*) match?", file=sys.stderr)
         return 1
     if args.command:
         try:

@@ -9,6 +9,10 @@ Only parameters the simulated vehicle really acts on are exposed (no inert look-
   RC_CHANNELS_OVERRIDE are obeyed (ArduSub's GCS check; newer ArduPilot calls it MAV_GCS_SYSID).
 - ``MOT_n_DIRECTION`` (-1 or 1, n = 1..motor count): ArduSub's per-motor reversal in the mixer.
 - ``FS_PILOT_TIMEOUT`` (0.1..3.0 s, default 3.0): pilot-input loss time before neutral thrust.
+- ``FS_GCS_ENABLE`` (0..4, default 2) and ``FS_GCS_TIMEOUT`` (s, default 5): ArduSub's GCS failsafe
+  (0 disabled, 1 warn only, 2 disarm, 3 depth hold, 4 surface; ``sim.sitl.gcs_failsafe``).
+- ``SR0_RAW_SENS`` .. ``SR0_PARAMS``: ArduSub's stream rates of link 0 (Hz; default 0, nothing
+  streams until asked), applied at boot and set by REQUEST_DATA_STREAM (``sim.sitl.stream_rates``).
 - ``SERVOn_FUNCTION`` (n = 1..motor count): what drives servo output n, which is wired to
   thruster n of the plant. ArduPilot's SRV_Channel function numbers: 0 disabled, 33..40 Motor1..8
   (the mixer), 51..66 RCIN1..16 (passthrough of that RC channel, e.g. an RC override).
@@ -24,6 +28,8 @@ from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, field
 
 from autopilot.ardusub.identity import GCS_SYSID_DEFAULT
+from sim.sitl import stream_rates
+from sim.sitl.gcs_failsafe import FS_GCS_ENABLE_DEFAULT, FS_GCS_SURFACE, FS_GCS_TIMEOUT_DEFAULT
 
 MAV_PARAM_TYPE_INT8 = 2
 MAV_PARAM_TYPE_INT16 = 4
@@ -88,6 +94,10 @@ def param_specs(motor_count: int, frame_config: int) -> tuple[ParamSpec, ...]:
                               " fixed by its thrusters"),
         ParamSpec("FS_PILOT_TIMEOUT", FS_PILOT_TIMEOUT_DEFAULT, MAV_PARAM_TYPE_REAL32, 0.1, 3.0,
                   integer=False, description="pilot input loss time before neutral thrust (s)"),
+        ParamSpec("FS_GCS_ENABLE", FS_GCS_ENABLE_DEFAULT, MAV_PARAM_TYPE_INT8, 0, FS_GCS_SURFACE,
+                  description="GCS failsafe: 0 off, 1 warn, 2 disarm, 3 depth hold, 4 surface"),
+        ParamSpec("FS_GCS_TIMEOUT", FS_GCS_TIMEOUT_DEFAULT, MAV_PARAM_TYPE_REAL32, 0.1, 120.0,
+                  integer=False, description="GCS heartbeat loss time before the GCS failsafe (s)"),
         ParamSpec("SYSID_MYGCS", SYSID_MYGCS_DEFAULT, MAV_PARAM_TYPE_INT16, 1, 255,
                   description="system id whose pilot inputs are obeyed"),
     ]
@@ -99,6 +109,11 @@ def param_specs(motor_count: int, frame_config: int) -> tuple[ParamSpec, ...]:
                         0, SERVO_FUNCTION_RCIN1 + 15, allowed=functions,
                         description=f"output {n} (thruster {n}): 0 off, 33..40 Motor1..8, 51..66 RCIN1..16")
               for n in range(1, motor_count + 1)]
+    # SR0_*: the stream rates of the vehicle's one link (sim/sitl/stream_rates.py). AP_Int16, no
+    # range enforced (ArduPilot's @Range is advice); applied at boot, and REQUEST_DATA_STREAM sets them.
+    specs += [ParamSpec(name, default, MAV_PARAM_TYPE_INT16, stream_rates.INT16_MIN, stream_rates.INT16_MAX,
+                        description="stream rate of a message group on link 0 (Hz; at boot)")
+              for name, default in stream_rates.defaults(0).items()]
     return tuple(sorted(specs, key=lambda s: s.name))
 
 

@@ -8,7 +8,8 @@ What it does, following ArduSub (docs/ardusub.md):
 
 - HEARTBEAT at 1 Hz from component 1: MAV_TYPE_SUBMARINE, MAV_AUTOPILOT_ARDUPILOTMEGA, ArduSub
   mode number in custom_mode, base_mode CUSTOM_MODE_ENABLED (+ SAFETY_ARMED when armed).
-- Telemetry streams, off until asked, at rates from SET_MESSAGE_INTERVAL or REQUEST_DATA_STREAM:
+- Telemetry streams, off until asked (SR0_* = 0), at rates from SET_MESSAGE_INTERVAL or
+  REQUEST_DATA_STREAM, the last request winning per message (sim/sitl/stream_rates.py):
   ATTITUDE, LOCAL_POSITION_NED, GLOBAL_POSITION_INT (flat-earth from an origin), SCALED_PRESSURE2
   (depth), SERVO_OUTPUT_RAW, SYS_STATUS, SYSTEM_TIME, ODOMETRY (body FRD velocities).
 - COMMAND_LONG / COMMAND_INT, each answered by COMMAND_ACK; SET_MODE; PARAM_*; TIMESYNC.
@@ -19,6 +20,7 @@ What it does, following ArduSub (docs/ardusub.md):
   Channels 1-6 = pitch, roll, throttle, yaw, forward, lateral go through the vectored mixer; a
   servo output whose SERVOn_FUNCTION is RCINm passes RC channel m straight to its thruster.
 - MAVLink 2 signing when a key is set: unsigned and badly signed packets are refused.
+  SETUP_SIGNING installs (or clears) the key at run time, as ArduPilot (sim/sitl/signing_setup.py).
 - Every refused or malformed input is counted (``counters``), shown by ``status_line()`` and
   reported by a STATUSTEXT at most every 5 s of simulated time. Nothing a peer sends can raise.
 
@@ -67,11 +69,20 @@ from autopilot.ardusub.rc import (
 )
 from autopilot.ardusub.signing import TIMESTAMP_UNITS_PER_S, SafeSigningMAVLink, setup_signing
 from sim.plant import Plant, PlantState, SensorNoise
+from sim.sitl import ftp as mavftp
+from sim.sitl import messages as status_messages
+from sim.sitl import stream_rates
+from sim.sitl.ardusub_params import with_ardusub_params
+from sim.sitl.battery import Battery
+from sim.sitl.gcs_failsafe import GcsFailsafe
+from sim.sitl.guided import GuidedControl
+from sim.sitl.mission import Item, MissionServer, home_item
 from sim.sitl.params import (
     SERVO_FUNCTION_MOTOR1,
     SERVO_FUNCTION_RCIN1,
     ParamTable,
 )
+from sim.sitl.signing_setup import handle_setup_signing
 from sim.sitl.streams import STATE_MESSAGES, state_message
 
 Array = NDArray[np.float64]
@@ -98,20 +109,38 @@ STREAMABLE: dict[int, str] = {
     M.MAVLINK_MSG_ID_SYS_STATUS: "SYS_STATUS",
     M.MAVLINK_MSG_ID_SYSTEM_TIME: "SYSTEM_TIME",
     M.MAVLINK_MSG_ID_ODOMETRY: "ODOMETRY",
+    # ArduSub's status messages (sim/sitl/messages.py, sim/sitl/battery.py):
+    M.MAVLINK_MSG_ID_VFR_HUD: "VFR_HUD",
+    M.MAVLINK_MSG_ID_BATTERY_STATUS: "BATTERY_STATUS",
+    M.MAVLINK_MSG_ID_SCALED_PRESSURE: "SCALED_PRESSURE",
+    M.MAVLINK_MSG_ID_RC_CHANNELS: "RC_CHANNELS",
+    M.MAVLINK_MSG_ID_EKF_STATUS_REPORT: "EKF_STATUS_REPORT",
+    M.MAVLINK_MSG_ID_HOME_POSITION: "HOME_POSITION",
 }
+STATUS_MESSAGES = ("VFR_HUD", "BATTERY_STATUS", "SCALED_PRESSURE", "RC_CHANNELS",
+                   "EKF_STATUS_REPORT", "HOME_POSITION")
 DEFAULT_RATE_HZ: dict[int, float] = {
     M.MAVLINK_MSG_ID_HEARTBEAT: 1.0, M.MAVLINK_MSG_ID_SYS_STATUS: 1.0,
     M.MAVLINK_MSG_ID_SYSTEM_TIME: 1.0, M.MAVLINK_MSG_ID_SCALED_PRESSURE2: 4.0,
 }
-DATA_STREAM_GROUPS: dict[int, tuple[int, ...]] = {
-    M.MAV_DATA_STREAM_RAW_SENSORS: (M.MAVLINK_MSG_ID_SCALED_PRESSURE2,),
-    M.MAV_DATA_STREAM_EXTENDED_STATUS: (M.MAVLINK_MSG_ID_SYS_STATUS,),
-    M.MAV_DATA_STREAM_RC_CHANNELS: (M.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW,),
-    M.MAV_DATA_STREAM_POSITION: (M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT,
-                                 M.MAVLINK_MSG_ID_LOCAL_POSITION_NED, M.MAVLINK_MSG_ID_ODOMETRY),
-    M.MAV_DATA_STREAM_EXTRA1: (M.MAVLINK_MSG_ID_ATTITUDE,),
-    M.MAV_DATA_STREAM_EXTRA3: (M.MAVLINK_MSG_ID_SYSTEM_TIME,),
-}
+# REQUEST_DATA_STREAM groups, SRn_* rates and ArduPilot's semantics: sim/sitl/stream_rates.py.
+DATA_STREAM_GROUPS: dict[int, tuple[int, ...]] = stream_rates.DATA_STREAM_GROUPS
+STREAM_LINK = 0  # the UDP socket is the vehicle's one MAVLink link: its rates are SR0_*
+
+# GCS_MAVLINK_Sub::capabilities (ArduSub/GCS_Mavlink.cpp) | GCS_MAVLINK::capabilities
+# (libraries/GCS_MAVLink/GCS_Common.cpp: MAVLink 2, COMMAND_INT, MISSION_INT, fence, rally, FTP,
+# compass calibration; PARAM_FLOAT is bit 2, renamed PARAM_ENCODE_C_CAST in newer MAVLink).
+ARDUSUB_CAPABILITIES = (
+    M.MAV_PROTOCOL_CAPABILITY_MISSION_FLOAT | M.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
+    | M.MAV_PROTOCOL_CAPABILITY_MISSION_INT | M.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
+    | M.MAV_PROTOCOL_CAPABILITY_FTP | M.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET
+    | M.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
+    | M.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_GLOBAL_INT
+    | M.MAV_PROTOCOL_CAPABILITY_FLIGHT_TERMINATION | M.MAV_PROTOCOL_CAPABILITY_COMPASS_CALIBRATION
+    | M.MAV_PROTOCOL_CAPABILITY_MAVLINK2 | M.MAV_PROTOCOL_CAPABILITY_MISSION_FENCE
+    | M.MAV_PROTOCOL_CAPABILITY_MISSION_RALLY)
+PARAM_INDEX_NONE = 65535  # PARAM_VALUE.param_index of a PARAM_SET echo: ArduPilot sends -1
+FRAME_BANNER = {1: "VECTORED", 2: "VECTORED_6DOF", 7: "CUSTOM"}  # AP_Motors6DOF::get_frame_string
 
 MotorMixer = Callable[[Array, Array], Array]
 """(pilot [roll, pitch, yaw, throttle, forward, lateral] in [-1, 1], MOT_n_DIRECTION (n,)) ->
@@ -214,7 +243,9 @@ class SitlVehicle:
         self.config = config or SitlConfig()
         self.state = state or plant.initial_state()
         self.motor_count = plant.thrusters.count
-        self.params = ParamTable.defaults(self.motor_count, self.config.frame_config)
+        self.params = with_ardusub_params(ParamTable.defaults(self.motor_count, self.config.frame_config),
+                                          self.config.system_id, self.config.pilot_gain)
+        self.battery = Battery(capacity_mah=self.params["BATT_CAPACITY"])
         self.counters = Counters()
         self.armed = False
         self.mode = int(ArduSubMode.MANUAL)
@@ -226,6 +257,8 @@ class SitlVehicle:
         self._last_report_t = -math.inf
         self._reported_rejects = 0
         self._gcs_heartbeat_t: float | None = None
+        self.gcs_failsafe = GcsFailsafe()  # ArduSub's failsafe_gcs_check (sim/sitl/gcs_failsafe.py)
+        self.guided = GuidedControl()  # ArduSub's GUIDED velocity control (sim/sitl/guided.py)
         self._outbox = _Outbox()
         self._mav = SafeSigningMAVLink(self._outbox, self.config.system_id, self.config.component_id)
         self._mav.robust_parsing = True
@@ -233,6 +266,8 @@ class SitlVehicle:
             setup_signing(self._mav, self.config.signing_key, link_id=0,
                           timestamp=self.config.signing_timestamp_at_boot)
         self.pwm = np.full(self.motor_count, float(PWM_NEUTRAL))
+        self.missions = MissionServer(self._mav, self._home_item, self._statustext)
+        self._apply_intervals(stream_rates.boot_intervals(STREAM_LINK, self.params.__getitem__))
 
     # ----------------------------------------------------------------- time
     @property
@@ -253,8 +288,19 @@ class SitlVehicle:
     def step(self, dt: float) -> list[bytes]:
         """Advance the simulated time by ``dt`` (s): failsafes, outputs, physics, due telemetry."""
         self._check_pilot_input()
+        gcs_fs = self.gcs_failsafe.check(self.t, self.params, self.armed)
+        if gcs_fs.warning:
+            self._statustext(M.MAV_SEVERITY_WARNING, gcs_fs.warning)
+        if gcs_fs.disarm:
+            self._set_armed(False)
+        elif gcs_fs.mode is not None:
+            self.mode = gcs_fs.mode
+        self.guided.update(dt, active=self.mode == ArduSubMode.GUIDED, armed=self.armed, t=self.t,
+                           eta=self.state.eta, nu=self.state.nu)
         self.pwm = self.servo_outputs()
         self.state = self.plant.step(self.state, self.pwm, dt)
+        self.battery.step([float(p) for p in self.pwm], dt, self.armed)
+        self.missions.update(self.t)
         self.tick += 1
         if self._mav.signing.secret_key is not None:
             now = self.config.signing_timestamp_at_boot + int(self.t * TIMESTAMP_UNITS_PER_S)
@@ -327,6 +373,16 @@ class SitlVehicle:
     def _on_heartbeat(self, msg: mavlink.MAVLink_message) -> None:
         if msg.get_srcSystem() == int(self.params["SYSID_MYGCS"]):
             self._gcs_heartbeat_t = self.t
+            self.gcs_failsafe.seen(self.t)
+
+    def _on_setup_signing(self, msg: mavlink.MAVLink_message) -> None:
+        """SETUP_SIGNING: install the key at run time, as ArduPilot (sim/sitl/signing_setup.py)."""
+        if not self._for_us(msg, allow_broadcast=False):
+            return
+        now = self.config.signing_timestamp_at_boot + int(self.t * TIMESTAMP_UNITS_PER_S)
+        refusal = handle_setup_signing(self._mav, msg, armed=self.armed, now_timestamp=now)
+        if refusal is not None:
+            self._statustext(M.MAV_SEVERITY_WARNING, refusal)
 
     def _on_command_long(self, msg: mavlink.MAVLink_message) -> None:
         if not self._for_us(msg):
@@ -381,6 +437,11 @@ class SitlVehicle:
         if command == M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
             self._send_autopilot_version()
             return M.MAV_RESULT_ACCEPTED
+        if command == M.MAV_CMD_GET_HOME_POSITION:   # GCS_MAVLINK::handle_command_get_home_position
+            self._send_stream_message(M.MAVLINK_MSG_ID_HOME_POSITION)
+            return M.MAV_RESULT_ACCEPTED
+        # Everything else, MAV_CMD_REQUEST_PROTOCOL_VERSION included (ArduPilot has no handler
+        # and its dialect no PROTOCOL_VERSION message), is unsupported.
         return M.MAV_RESULT_UNSUPPORTED
 
     def _set_armed(self, armed: bool) -> None:
@@ -388,6 +449,7 @@ class SitlVehicle:
             self._last_pilot_input = self.t  # the pilot-input failsafe clock starts at arming
             self.pilot_failsafe = False
             self._statustext(M.MAV_SEVERITY_INFO, "Arming motors")
+            self.missions.home_set()  # ArduSub sets home at arming
         elif not armed and self.armed:
             self._overrides.clear()
             self._statustext(M.MAV_SEVERITY_INFO, "Disarming motors")
@@ -432,14 +494,23 @@ class SitlVehicle:
     def _on_request_data_stream(self, msg: mavlink.MAVLink_message) -> None:
         if not self._for_us(msg):
             return
-        groups = (DATA_STREAM_GROUPS.values() if msg.req_stream_id == M.MAV_DATA_STREAM_ALL
-                  else [DATA_STREAM_GROUPS.get(msg.req_stream_id, ())])
-        for group in groups:
-            for msg_id in group:
-                if msg.start_stop == 0 or msg.req_message_rate == 0:
-                    self._streams.pop(msg_id, None)
-                else:
-                    self._set_stream(msg_id, 1.0 / msg.req_message_rate)
+        # ArduPilot: the group's SRn_ is set and every message of it gets the group's interval,
+        # replacing what SET_MESSAGE_INTERVAL set on this link (sim/sitl/stream_rates.py).
+        change = stream_rates.request_data_stream(STREAM_LINK, msg.req_stream_id,
+                                                  msg.req_message_rate, msg.start_stop)
+        if change is None:
+            return
+        for name, rate in change.params.items():
+            self.params = self.params.with_value(name, rate)[0]
+        self._apply_intervals(change.intervals)
+
+    def _apply_intervals(self, intervals: dict[int, float | None]) -> None:
+        """Message id -> interval (s), None = stop: ArduPilot's ``set_ap_message_interval``."""
+        for msg_id, interval in intervals.items():
+            if interval is None:
+                self._streams.pop(msg_id, None)
+            else:
+                self._set_stream(msg_id, interval)
 
     def _send_requested(self, msg_id: int) -> int:
         if msg_id == M.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
@@ -451,53 +522,81 @@ class SitlVehicle:
         return M.MAV_RESULT_DENIED
 
     def _send_autopilot_version(self) -> None:
-        caps = (M.MAV_PROTOCOL_CAPABILITY_MAVLINK2 | M.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
-                | M.MAV_PROTOCOL_CAPABILITY_COMMAND_INT)
+        caps = ARDUSUB_CAPABILITIES
         version = (0 << 24) | (1 << 16) | (0 << 8) | M.FIRMWARE_VERSION_TYPE_DEV
         self._mav.send(self._mav.autopilot_version_encode(
             caps, version, 0, 0, 0, b"uuvsitl\0", b"\0" * 8, b"\0" * 8, 0, 0,
             0x5517_0000_0000_0000 | self.config.system_id))
 
     # ---------------------------------------------------------- parameters
-    def _send_param(self, name: str) -> None:
-        index = self.params.index_of(name)
-        spec = self.params.specs[index]
+    def _send_param(self, name: str, index: int | None = None) -> None:
+        """PARAM_VALUE of ``name``, with its index (or ``index``: PARAM_INDEX_NONE after a set)."""
+        own = self.params.index_of(name)
+        spec = self.params.specs[own]
         self._mav.send(self._mav.param_value_encode(
-            name.encode("ascii"), float(self.params[name]), spec.param_type, len(self.params), index))
+            name.encode("ascii"), float(self.params[name]), spec.param_type, len(self.params),
+            own if index is None else index))
+
+    def _param_error(self, msg: mavlink.MAVLink_message, name: str, index: int, error: int) -> None:
+        # GCS_MAVLINK::send_param_error (GCS_Param.cpp): PARAM_ERROR to the sender.
+        self._mav.send(self._mav.param_error_encode(
+            msg.get_srcSystem(), msg.get_srcComponent(), name.encode("ascii", "replace")[:16], index, error))
 
     def _on_param_request_list(self, msg: mavlink.MAVLink_message) -> None:
         if not self._for_us(msg):
             return
+        # GCS_MAVLINK::handle_param_request_list sends the banner first (send_banner).
+        self._statustext(M.MAV_SEVERITY_INFO, "ArduSub V4.5.0 (uuv-autopilot SITL)")
+        self._statustext(M.MAV_SEVERITY_INFO,
+                         f"Frame: {FRAME_BANNER.get(int(self.params['FRAME_CONFIG']), 'CUSTOM')}")
         for name in self.params:
             self._send_param(name)
 
     def _on_param_request_read(self, msg: mavlink.MAVLink_message) -> None:
         if not self._for_us(msg):
             return
+        # GCS_Param.cpp param_io_timer: an unknown index or name gets PARAM_ERROR DOES_NOT_EXIST.
         if msg.param_index >= 0:
             if msg.param_index >= len(self.params):
                 self.counters.bad_field += 1
+                self._param_error(msg, "", msg.param_index, M.MAV_PARAM_ERROR_DOES_NOT_EXIST)
                 return
             name = self.params.specs[msg.param_index].name
         else:
             name = msg.param_id
         if self.params.index_of(name) < 0:
-            self._statustext(M.MAV_SEVERITY_WARNING, f"unknown parameter {name[:16]}")
+            self._param_error(msg, name, msg.param_index, M.MAV_PARAM_ERROR_DOES_NOT_EXIST)
             return
         self._send_param(name)
 
     def _on_param_set(self, msg: mavlink.MAVLink_message) -> None:
         if not self._for_us(msg, allow_broadcast=False):
             return
+        # GCS_MAVLINK::handle_param_set (libraries/GCS_MAVLink/GCS_Param.cpp):
+        # - unknown name: PARAM_ERROR DOES_NOT_EXIST, no PARAM_VALUE (ArduPilot 4.5 and older send
+        #   nothing at all: the client times out);
+        # - NaN or infinite value: PARAM_ERROR VALUE_OUT_OF_RANGE, no PARAM_VALUE;
+        # - a value not allowed: "Param write denied (NAME)", PARAM_ERROR PERMISSION_DENIED and
+        #   PARAM_VALUE with the unchanged value. (ArduPilot denies only read-only parameters and
+        #   stores any other value; the SITL also denies values it cannot act on, e.g. a frame
+        #   its thrusters do not have.)
+        # - accepted: PARAM_VALUE with the new value and param_index -1 (65535).
         name = msg.param_id
         if self.params.index_of(name) < 0:
-            self._statustext(M.MAV_SEVERITY_WARNING, f"unknown parameter {name[:16]}")
+            self._param_error(msg, name, -1, M.MAV_PARAM_ERROR_DOES_NOT_EXIST)
+            return
+        if not _finite(msg.param_value):
+            self.counters.bad_field += 1
+            self._param_error(msg, name, -1, M.MAV_PARAM_ERROR_VALUE_OUT_OF_RANGE)
             return
         self.params, problem = self.params.with_value(name, float(msg.param_value))
         if problem is not None:
             self.counters.bad_field += 1
-            self._statustext(M.MAV_SEVERITY_WARNING, f"refused: {problem}")
-        self._send_param(name)  # ArduPilot answers a refused set with the current value
+            self._statustext(M.MAV_SEVERITY_WARNING, f"Param write denied ({name})")
+            self._param_error(msg, name, -1, M.MAV_PARAM_ERROR_PERMISSION_DENIED)
+        elif name == "BATT_CAPACITY":
+            self.battery.capacity_mah = self.params[name]
+        self._send_param(name, PARAM_INDEX_NONE)
 
     # -------------------------------------------------------------- timesync
     def _on_timesync(self, msg: mavlink.MAVLink_message) -> None:
@@ -512,6 +611,7 @@ class SitlVehicle:
             return False
         if not self._for_us(msg, allow_broadcast=False):
             return False
+        self.gcs_failsafe.seen(self.t)  # ArduSub: an RC override counts as a GCS heartbeat
         if not self.armed:
             self.counters.while_disarmed += 1
             return False
@@ -525,6 +625,7 @@ class SitlVehicle:
         if msg.target != self.config.system_id:
             self.counters.not_for_us += 1
             return
+        self.gcs_failsafe.seen(self.t)  # ArduSub: MANUAL_CONTROL counts as a GCS heartbeat
         if not self.armed:
             self.counters.while_disarmed += 1
             return
@@ -576,6 +677,12 @@ class SitlVehicle:
             self._overrides[ch] = (value, self.t)
         self._pilot_input()
 
+    def _on_set_position_target_local_ned(self, msg: mavlink.MAVLink_message) -> None:
+        # ArduSub takes it in GUIDED from any sender: no SYSID_MYGCS check (sim/sitl/guided.py).
+        if self._for_us(msg):
+            self.guided.on_target(msg, t=self.t, heading=float(self.state.eta[2]),
+                                  in_guided=self.mode == ArduSubMode.GUIDED)
+
     def _pilot_input(self) -> None:
         self._last_pilot_input = self.t
         if self.pilot_failsafe:
@@ -593,7 +700,9 @@ class SitlVehicle:
     def rc_channel(self, channel: int) -> int | None:
         """The live override of an RC channel (us), None if none or expired (after 3 s)."""
         entry = self._overrides.get(channel)
-        if entry is None or self.t - entry[1] >= RC_OVERRIDE_TIMEOUT_S:
+        # RC_OVERRIDE_TIME (RC_Channels::has_active_overrides): 0 disables overrides, < 0 never expires.
+        timeout = self.params.get("RC_OVERRIDE_TIME", RC_OVERRIDE_TIMEOUT_S)
+        if entry is None or timeout == 0 or (timeout > 0 and self.t - entry[1] >= timeout):
             return None
         return entry[0]
 
@@ -610,7 +719,8 @@ class SitlVehicle:
         if not self.armed:
             return np.full(self.motor_count, float(PWM_NEUTRAL))
         directions = np.array([self.params[f"MOT_{n}_DIRECTION"] for n in range(1, self.motor_count + 1)])
-        motors = np.asarray(self.mixer(self.pilot_axes(), directions), dtype=float)
+        axes = self.guided.axes() if self.mode == ArduSubMode.GUIDED else self.pilot_axes()
+        motors = np.asarray(self.mixer(axes, directions), dtype=float)
         out = np.full(self.motor_count, float(PWM_NEUTRAL))
         for n in range(1, self.motor_count + 1):
             function = int(self.params[f"SERVO{n}_FUNCTION"])
@@ -672,12 +782,55 @@ class SitlVehicle:
             c16 = self._clamp16
             cnt = self.counters
             mav.send(mav.sys_status_encode(
-                sensors, sensors, sensors, 0, 16000, -1, -1, 0, c16(cnt.rejected),
+                # ArduPilot sets the GEOFENCE health bit whenever the fence has not failed
+                # (GCS_MAVLINK::update_sensor_status_flags), present or not; BATTERY when monitored.
+                sensors | M.MAV_SYS_STATUS_SENSOR_BATTERY, sensors | M.MAV_SYS_STATUS_SENSOR_BATTERY,
+                sensors | M.MAV_SYS_STATUS_SENSOR_BATTERY | M.MAV_SYS_STATUS_GEOFENCE,
+                0, round(self.battery.voltage * 1000),
+                round(self.battery.current_a * 100), self.battery.remaining_percent(), 0, c16(cnt.rejected),
                 c16(cnt.bad_prefix + cnt.bad_crc + cnt.bad_length + cnt.truncated + cnt.malformed),
                 c16(cnt.bad_signature), c16(cnt.unknown_message), c16(cnt.bad_field)))
+        elif name in STATUS_MESSAGES:
+            self._send_status_message(msg_id, float(math.hypot(vn, ve)), psi)
         elif msg_id == M.MAVLINK_MSG_ID_SYSTEM_TIME:
             unix_us = round(float((self.config.unix_time_at_boot + self.t) * 1e6))
             mav.send(mav.system_time_encode(unix_us, boot_ms))
+
+    def _send_status_message(self, msg_id: int, speed: float, psi: float) -> None:
+        """The ArduSub status messages of sim/sitl/messages.py."""
+        mav, sm, boot_ms = self._mav, status_messages, self.time_boot_ms
+        if msg_id == M.MAVLINK_MSG_ID_VFR_HUD:
+            throttle = round(abs(self.pilot_axes()[3]) * 100) if self.armed else 0
+            mav.send(sm.vfr_hud(mav, speed, psi, throttle, self.state.depth, 0.0))
+        elif msg_id == M.MAVLINK_MSG_ID_BATTERY_STATUS:
+            b = self.battery
+            mav.send(sm.battery_status(mav, b.voltage, b.current_a, b.consumed_mah, b.consumed_wh,
+                                       b.remaining_percent()))
+        elif msg_id == M.MAVLINK_MSG_ID_SCALED_PRESSURE:
+            mav.send(sm.scaled_pressure(mav, boot_ms))
+        elif msg_id == M.MAVLINK_MSG_ID_RC_CHANNELS:
+            live = {ch: v for ch in range(1, 19) if (v := self.rc_channel(ch)) is not None}
+            mav.send(sm.rc_channels(mav, boot_ms, live))
+        elif msg_id == M.MAVLINK_MSG_ID_EKF_STATUS_REPORT:
+            mav.send(sm.ekf_status_report(mav))
+        elif msg_id == M.MAVLINK_MSG_ID_HOME_POSITION:
+            lat, lon, alt = self.config.origin
+            mav.send(sm.home_position(mav, lat, lon, alt, self.time_usec))
+
+    def _home_item(self) -> Item:
+        """Home, as mission item 0: the NED origin at the surface (set at boot and at arming)."""
+        return home_item(*self.config.origin)
+
+    def _on_mission(self, msg: mavlink.MAVLink_message) -> None:
+        if self._for_us(msg):   # ArduPilot's routing handles broadcasts locally too
+            self.missions.handle(msg, self.t)
+
+    def _on_file_transfer(self, msg: mavlink.MAVLink_message) -> None:
+        if msg.target_system in (0, self.config.system_id) and msg.target_component in (
+                0, self.config.component_id):
+            mavftp.answer(self._mav, msg)
+        else:
+            self.counters.not_for_us += 1
 
     @staticmethod
     def _clamp16(n: int) -> int:
@@ -727,6 +880,7 @@ class SitlVehicle:
 
     _HANDLERS: ClassVar[dict[int, Callable[[SitlVehicle, mavlink.MAVLink_message], None]]] = {
         M.MAVLINK_MSG_ID_HEARTBEAT: _on_heartbeat,
+        M.MAVLINK_MSG_ID_SETUP_SIGNING: _on_setup_signing,
         M.MAVLINK_MSG_ID_COMMAND_LONG: _on_command_long,
         M.MAVLINK_MSG_ID_COMMAND_INT: _on_command_int,
         M.MAVLINK_MSG_ID_SET_MODE: _on_set_mode,
@@ -737,6 +891,16 @@ class SitlVehicle:
         M.MAVLINK_MSG_ID_TIMESYNC: _on_timesync,
         M.MAVLINK_MSG_ID_MANUAL_CONTROL: _on_manual_control,
         M.MAVLINK_MSG_ID_RC_CHANNELS_OVERRIDE: _on_rc_override,
+        M.MAVLINK_MSG_ID_FILE_TRANSFER_PROTOCOL: _on_file_transfer,
+        M.MAVLINK_MSG_ID_MISSION_REQUEST_LIST: _on_mission,
+        M.MAVLINK_MSG_ID_MISSION_REQUEST_INT: _on_mission,
+        M.MAVLINK_MSG_ID_MISSION_REQUEST: _on_mission,
+        M.MAVLINK_MSG_ID_MISSION_COUNT: _on_mission,
+        M.MAVLINK_MSG_ID_MISSION_ITEM_INT: _on_mission,
+        M.MAVLINK_MSG_ID_MISSION_ITEM: _on_mission,
+        M.MAVLINK_MSG_ID_MISSION_CLEAR_ALL: _on_mission,
+        M.MAVLINK_MSG_ID_MISSION_ACK: _on_mission,
+        M.MAVLINK_MSG_ID_SET_POSITION_TARGET_LOCAL_NED: _on_set_position_target_local_ned,
     }
 
 
