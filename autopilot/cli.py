@@ -13,6 +13,8 @@ import logging
 import sys
 from types import ModuleType
 
+from autopilot.logs import install as install_log_rate_limit
+
 SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "run": ("autopilot.service.cli", "run the companion service (the daemon)"),
     "sim": ("sim.sitl.cli", "run the SITL vehicle: a simulated ArduSub vehicle on UDP"),
@@ -21,6 +23,9 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "montecarlo": ("sim.montecarlo_cli", "the study over many start poses: metrics as distributions"),
     "telemetry": ("autopilot.telemetry.view", "live view of the service's Zenoh telemetry"),
     "bench": ("sim.bench", "benchmarks of the core, the plant and the service"),
+    "keygen": ("autopilot.link.keygen_cli", "a new MAVLink 2 signing key (64 hex digits, file mode 0600)"),
+    "setup-signing": ("autopilot.link.signing_tools",
+                      "install a signing key on the vehicle (SETUP_SIGNING) and in the service config"),
 }
 
 
@@ -45,6 +50,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     logging.basicConfig(level=getattr(logging, args.log_level),
                         format="%(asctime)s %(levelname)s %(name)s: %(message)s", stream=sys.stderr)
+    install_log_rate_limit()
     if module is None:
         parser.print_help()
         return 2

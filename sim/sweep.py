@@ -163,7 +163,8 @@ def parse_sweep(data: Mapping[str, Any], source: str) -> SweepSpec:
     root = Section(data, source)
     grid_section = root.take_section("grid")
     grid: list[tuple[str, tuple[Any, ...]]] = []
-    for key in grid_section.keys():
+    grid_keys = grid_section.keys()  # a Section is not iterable
+    for key in grid_keys:
         values = grid_section.take_list(key)
         parts = key.split(".")
         if not values:
@@ -254,7 +255,7 @@ def _check_point(spec: SweepSpec, point: SweepPoint) -> None:
     try:
         config.validate()
     except MonteCarloError as exc:
-        key = next((k for flag, k in flags.items() if str(exc).startswith(flag) or flag in str(exc)), "<root>")
+        key = next((k for flag, k in flags.items() if flag in str(exc)), "<root>")
         raise ConfigError(spec.source, key, str(exc)) from exc
     if not point.gains:
         return
@@ -346,7 +347,7 @@ def summary_rows(result: SweepResult) -> list[dict[str, object]]:
                     names = [f"{key}_{a}" for a in AXES[key]] if key in AXES else [key]
                     row.update({f"{n}_{stat}": float(v) for n, v in zip(names, value, strict=True)})
             jump = summarise(m.speed_jump)
-            row.update({f"speed_jump_{stat}": float(getattr(jump, stat)) for stat in STATISTICS})  # type: ignore[arg-type]
+            row.update({f"speed_jump_{stat}": float(getattr(jump, stat)) for stat in STATISTICS})
             rows.append(row)
     return rows
 
@@ -394,7 +395,7 @@ def format_markdown(result: SweepResult, wall_time_s: float | None = None) -> st
             rev = np.median(m.tau_reversals_per_s, axis=0)
             cells = [str(point.index), *(str(_cell(v)) for _, v in point.gains), str(point.seed),
                      "-" if point.noise_seed is None else str(point.noise_seed), path, law,
-                     "/".join(_fmt(float(getattr(rmse, s))) for s in STATISTICS),  # type: ignore[arg-type]
+                     "/".join(_fmt(float(getattr(rmse, s))) for s in STATISTICS),
                      _fmt(float(np.percentile(m.speed_jump, 95.0))), "/".join(_fmt(float(v)) for v in rev),
                      f"{int(m.converged.sum())}/{m.size}"]
             lines.append("| " + " | ".join(cells) + " |")
@@ -409,7 +410,8 @@ def format_markdown(result: SweepResult, wall_time_s: float | None = None) -> st
         out.append(f"### point {point.index}: {point.label()}")
         out.extend(c.line() for c in measured)
         if len(measured) < len(claims):
-            out.append(f"- ({len(claims) - len(measured)} claims not measured: their laws are not in the sweep)")
+            out.append(f"- ({len(claims) - len(measured)} claims not measured: their laws are not "
+                       f"in the sweep)")
     return "\n".join(out)
 
 
@@ -439,8 +441,8 @@ def write_sweep_plot(result: SweepResult, out_dir: str | Path) -> Path:
     keys = spec.grid_keys or ("seed",)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    fig, axes = plt.subplots(2 * len(keys), len(spec.paths), figsize=(5.5 * len(spec.paths), 3.6 * 2 * len(keys)),
-                             squeeze=False)
+    fig, axes = plt.subplots(2 * len(keys), len(spec.paths),
+                             figsize=(5.5 * len(spec.paths), 7.2 * len(keys)), squeeze=False)
     for k_row, key in enumerate(keys):
         values = list(dict(spec.grid)[key]) if key in spec.grid_keys else list(spec.seeds)
         xs, labels = _axis_values(values)
@@ -448,7 +450,7 @@ def write_sweep_plot(result: SweepResult, out_dir: str | Path) -> Path:
             series: dict[str, list[tuple[float, float, float, float]]] = {}
             for point, mc in zip(result.points, result.results, strict=True):
                 gains = dict(point.gains)
-                value = gains[key] if key in gains else point.seed
+                value = gains.get(key, point.seed)
                 x = xs[next(i for i, v in enumerate(values) if v == value)]
                 others = [f"{k.rsplit('.', 1)[-1]}={_cell(v)}" for k, v in point.gains if k != key]
                 if key != "seed" and len(spec.seeds) > 1:
@@ -465,11 +467,12 @@ def write_sweep_plot(result: SweepResult, out_dir: str | Path) -> Path:
             top, bottom = axes[2 * k_row][col], axes[2 * k_row + 1][col]
             for label, pts in series.items():
                 pts.sort()
-                x = [p[0] for p in pts]
+                px = [p[0] for p in pts]
                 med = np.array([p[1] for p in pts])
                 p95 = np.array([p[2] for p in pts])
-                top.errorbar(x, med, yerr=[np.zeros_like(med), p95 - med], marker="o", capsize=3, label=label)
-                bottom.plot(x, [p[3] for p in pts], marker="s", label=label)
+                top.errorbar(px, med, yerr=[np.zeros_like(med), p95 - med], marker="o", capsize=3,
+                             label=label)
+                bottom.plot(px, [p[3] for p in pts], marker="s", label=label)
             top.set_yscale("log")
             top.set_ylabel(f"pos RMSE after {spec.settle:g} s (m)")
             top.set_title(f"{path}: median, whisker to p95 ({spec.vehicles} starts)")

@@ -98,16 +98,22 @@ def relay_to(port: int) -> Iterator[Relay]:
 def test_mavproxy_start_up_completes_in_3_s_with_no_repeated_request(sitl_process, tmp_path) -> None:
     sitl = sitl_process()
     with relay_to(sitl.port) as relay:
-        # Headless: no console or map module, only what a start-up uses; loopback only.
-        argv = [sys.executable, str(MAVPROXY), f"--master=udpout:{LOOPBACK}:{relay.port}", "--daemon",
-                "--non-interactive", "--default-modules=param,wp,fence,rally,ftp,cmdlong,mode",
-                f"--state-basedir={tmp_path}", f"--logfile={tmp_path / 'mav.tlog'}",
-                "--cmd=wp list; fence list; rally list"]
-        proc = subprocess.Popen(argv, cwd=tmp_path, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
+        # Headless: no console or map module, only what a start-up uses; loopback only. MAVProxy
+        # 1.8 fetches parameters (MAVFTP first) and home by itself; the mission, fence and rally
+        # lists are what a user (or MAVProxy's map/console) asks once the vehicle is detected.
+        argv = [sys.executable, str(MAVPROXY), f"--master=udpout:{LOOPBACK}:{relay.port}",
+                "--default-modules=param,wp,fence,rally,ftp,cmdlong,mode",
+                f"--state-basedir={tmp_path}", f"--logfile={tmp_path / 'mav.tlog'}"]
+        proc = subprocess.Popen(argv, cwd=tmp_path, stdin=subprocess.PIPE, stdout=subprocess.PIPE,
                                 stderr=subprocess.STDOUT)
         try:
             first = wait_until(lambda: relay.to_vehicle, 20.0, "MAVProxy's first packet")
             t_start = relay.to_vehicle[0][0]
+            wait_until(lambda: relay.received("HEARTBEAT"), 5.0, "the vehicle's heartbeat")
+            time.sleep(0.2)
+            assert proc.stdin is not None
+            proc.stdin.write(b"wp list\nfence list\nrally list\n")
+            proc.stdin.flush()
 
             def params_done() -> bool:
                 values = {x.param_id for _, x in relay.received("PARAM_VALUE")}
