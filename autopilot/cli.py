@@ -21,6 +21,7 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "demo": ("sim.demo", "SITL vehicle + service + telemetry end to end, then a report"),
     "compare": ("sim.study", "the paper's comparison study: metrics table, JSON, plots"),
     "montecarlo": ("sim.montecarlo_cli", "the study over many start poses: metrics as distributions"),
+    "sweep": ("sim.sweep_cli", "a YAML grid of Monte Carlo points (gains, seeds, noise), local or on Dask"),
     "telemetry": ("autopilot.telemetry.view", "live view of the service's Zenoh telemetry"),
     "bench": ("sim.bench", "benchmarks of the core, the plant and the service"),
     "keygen": ("autopilot.link.keygen_cli", "a new MAVLink 2 signing key (64 hex digits, file mode 0600)"),

@@ -541,3 +541,26 @@ def run_service() -> Iterator[Callable[..., RunningService]]:
     yield start
     for running in started:
         running.stop(10.0)
+
+
+# --------------------------------------------------------------------- operator credentials
+
+OPERATOR = ("operator", "op-secret-123")
+VIEWER = ("viewer", "view-secret-456")
+
+
+def operator_overrides(tmp: Path, users: Sequence[tuple[str, str]] = (OPERATOR, VIEWER),
+                       operators: Sequence[str] = (OPERATOR[0],)) -> dict[str, Any]:
+    """``service_config`` overrides that serve the command key to ``operators``: a usrpwd
+    dictionary file (mode 0600) of ``users`` under ``tmp`` (autopilot.telemetry.access)."""
+    path = tmp / "zenoh-users.txt"
+    path.write_text("".join(f"{u}:{p}\n" for u, p in users))
+    path.chmod(0o600)
+    return {"telemetry.usrpwd": {"dictionary_file": str(path)}, "telemetry.operators": list(operators)}
+
+
+def login(user: tuple[str, str] = OPERATOR) -> dict[str, Any]:
+    """The ``auth`` of a ``TelemetrySubscriber`` logging in as ``user``."""
+    from autopilot.telemetry.view import client_auth
+
+    return client_auth(*user)

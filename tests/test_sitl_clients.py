@@ -160,36 +160,33 @@ MAVSDK_AVAILABLE = importlib.util.find_spec("mavsdk") is not None
 def test_mavsdk_connects_sets_rates_and_reads_telemetry(sitl_process) -> None:
     import asyncio
 
-    from mavsdk import System
+    from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
+    from mavsdk.asyncio.plugins.telemetry.telemetry import TelemetryAsync
 
     sitl = sitl_process()
     with relay_to(sitl.port) as relay:
-        grpc_port = _free_tcp_port()
+
+        async def first(gen: Any) -> Any:
+            async for item in gen:
+                return item
+            return None
 
         async def session() -> dict[str, Any]:
-            # mavsdk_server on loopback only: it sends to the relay ("udpout://host:port").
-            drone = System(mavsdk_server_address=None, port=grpc_port)
-            await drone.connect(system_address=f"udpout://{LOOPBACK}:{relay.port}")
-            out: dict[str, Any] = {}
-            async for state in drone.core.connection_state():
-                if state.is_connected:
-                    break
-            await drone.telemetry.set_rate_attitude_euler(10.0)
-            await drone.telemetry.set_rate_position(5.0)
-            await drone.telemetry.set_rate_battery(2.0)
-            async for att in drone.telemetry.attitude_euler():
-                out["attitude"] = att
-                break
-            async for pos in drone.telemetry.position():
-                out["position"] = pos
-                break
-            async for bat in drone.telemetry.battery():
-                out["battery"] = bat
-                break
-            async for health in drone.telemetry.health():
-                out["health"] = health
-                break
-            return out
+            # mavsdk 4 is the native binding (no mavsdk_server process); "udpout://" sends to the
+            # relay on loopback, as a GCS sends to a vehicle's port.
+            config = Configuration.create_with_component_type(ComponentType.GROUND_STATION)
+            async with Mavsdk(config) as sdk:
+                await sdk.add_any_connection(f"udpout://{LOOPBACK}:{relay.port}")
+                system = await sdk.first_autopilot(timeout_s=10.0)
+                assert system is not None, "MAVSDK found no autopilot"
+                telemetry = TelemetryAsync(system)
+                await telemetry.set_rate_attitude_euler(10.0)
+                await telemetry.set_rate_position(5.0)
+                await telemetry.set_rate_battery(2.0)
+                return {"attitude": await first(telemetry.subscribe_attitude_euler()),
+                        "position": await first(telemetry.subscribe_position()),
+                        "battery": await first(telemetry.subscribe_battery()),
+                        "health": await first(telemetry.subscribe_health())}
 
         out = asyncio.run(asyncio.wait_for(session(), timeout=45.0))
     assert out["attitude"].yaw_deg == pytest.approx(0.0, abs=1.0)
@@ -203,9 +200,3 @@ def test_mavsdk_connects_sets_rates_and_reads_telemetry(sitl_process) -> None:
     acks = relay.received("COMMAND_ACK")
     assert acks and all(a.result != m.MAV_RESULT_UNSUPPORTED or a.command not in (
         m.MAV_CMD_SET_MESSAGE_INTERVAL, m.MAV_CMD_REQUEST_MESSAGE) for _, a in acks)
-
-
-def _free_tcp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind((LOOPBACK, 0))
-        return int(s.getsockname()[1])
