@@ -18,6 +18,7 @@ from __future__ import annotations
 import argparse
 import csv
 import json
+import math
 import sys
 import time
 from dataclasses import dataclass
@@ -259,6 +260,20 @@ def run(args: argparse.Namespace) -> int:
     if unknown or not paths:
         print(f"unknown path(s) {unknown}; choose from {', '.join(PATHS)}", file=sys.stderr)
         return 2
+    for name in ("duration", "speed"):
+        value = getattr(args, name)
+        if not (math.isfinite(value) and value > 0):
+            print(f"--{name} must be a finite number > 0, got {value}", file=sys.stderr)
+            return 2
+    if not (math.isfinite(args.settle) and args.settle >= 0):
+        print(f"--settle must be a finite number of seconds >= 0, got {args.settle}", file=sys.stderr)
+        return 2
+    if args.settle >= args.duration:
+        # as compare does: a settle time at or past the end still leaves an after-settle RMSE
+        half = args.duration / 2.0
+        print(f"demo: settle time {args.settle:g} s is not before the end of the {args.duration:g} s "
+              f"flights: using {half:g} s", file=sys.stderr)
+        args.settle = half
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     results = []

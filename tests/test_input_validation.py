@@ -60,3 +60,29 @@ def test_noise_model_checks_each_group_of_variances() -> None:
 def test_sitl_config_refuses_bad_rates_and_gains(field: str, value: float) -> None:
     with pytest.raises(ValueError, match=field):
         SitlConfig(**{field: value})
+
+
+def test_a_key_given_twice_in_a_config_file_is_an_error(tmp_path) -> None:
+    from autopilot.config import ConfigError, load_yaml
+
+    path = tmp_path / "service.yaml"
+    path.write_text("control:\n  rate: 100\n  rate: 50\n")
+    with pytest.raises(ConfigError, match="duplicate key 'rate'"):
+        load_yaml(path)
+
+
+@pytest.mark.parametrize("schema", ["true", "1.0", "\"1\"", "2"])
+def test_a_command_of_another_schema_type_is_refused(schema: str) -> None:
+    from autopilot.telemetry.schema import SchemaError, decode_command
+
+    with pytest.raises(SchemaError, match="schema"):
+        decode_command(f'{{"schema": {schema}, "command": "pause"}}'.encode())
+    assert decode_command(b'{"schema": 1, "command": "pause"}') == "pause"
+
+
+@pytest.mark.parametrize("value", ["nan", "-5", "0", "inf"])
+def test_bad_durations_are_refused_before_anything_runs(value: str) -> None:
+    from autopilot.cli import main
+
+    assert main(["run", "--duration", value, "--no-telemetry"]) == 2
+    assert main(["demo", "--duration", value]) == 2

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import csv
 import json
-import time
 from collections import Counter, defaultdict
 from pathlib import Path
 from types import SimpleNamespace
@@ -183,5 +182,4 @@ def test_recorded_flight_mcap_matches_the_cycles(tmp_path: Path, sitl_process, r
     lo, hi = state_t.min(), state_t.max()
     late = [lt / 1e9 for lt, _, _ in msgs["/mavlink/in"] if lt / 1e9 > lo]
     assert late and max(late) < hi + 2.0
-    assert time.time() > 0  # (wall time appears only inside the packets' local_time)
     assert all(o["local_time"] > WALL_NS / 1e9 for _, _, o in msgs["/mavlink/in"][:10])

@@ -1,16 +1,18 @@
 """Operator commands on Zenoh (``<prefix>/command``): answered, applied, bad ones refused.
 
 A real service (in this process, asyncio) with a real Zenoh peer on a free loopback port, and a
-real client session sending the commands; no vehicle is needed for these commands.
+real client session sending the commands; no vehicle is needed for these commands. The client
+logs in as an operator (the command key is served to operators only: tests/test_operator_auth.py).
 """
 
 from __future__ import annotations
 
 import queue
 import time
+from pathlib import Path
 
 import pytest
-from conftest import connect_subscriber, free_tcp_port, free_udp_port, service_config
+from conftest import connect_subscriber, free_tcp_port, free_udp_port, login, operator_overrides, service_config
 
 from autopilot.service.app import Phase
 from autopilot.telemetry.schema import EventSample
@@ -19,19 +21,19 @@ from autopilot.telemetry.view import send_command
 
 @pytest.mark.integration
 @pytest.mark.timeout(60)
-def test_commands_are_answered_and_applied(run_service) -> None:
+def test_commands_are_answered_and_applied(run_service, tmp_path: Path) -> None:
     zport = free_tcp_port()
     vport = free_udp_port()  # nothing listens there: the vehicle is absent
     config = service_config({
         "mavlink.url": f"udpout:127.0.0.1:{vport}", "telemetry.listen": [f"tcp/127.0.0.1:{zport}"],
-        "recording.directory": "", "mavlink.heartbeat_timeout": 60.0})
+        "recording.directory": "", "mavlink.heartbeat_timeout": 60.0, **operator_overrides(tmp_path)})
     running = run_service(config, duration=20.0)
     service = running.service
     sub = None
     try:
         # the service's Zenoh endpoint must come up within 10 s
         sub = connect_subscriber(f"tcp/127.0.0.1:{zport}", config.telemetry.prefix, timeout=10.0,
-                                 interval=0.1)
+                                 interval=0.1, auth=login())
         assert send_command(sub, "pause") == 0
         assert service.paused
         time.sleep(0.1)

@@ -186,7 +186,21 @@ def test_mavsdk_connects_sets_rates_and_reads_telemetry(sitl_process) -> None:
                 return {"attitude": await first(telemetry.subscribe_attitude_euler()),
                         "position": await first(telemetry.subscribe_position()),
                         "battery": await first(telemetry.subscribe_battery()),
-                        "health": await first(telemetry.subscribe_health())}
+                        "health": await health_settled(telemetry)}
+
+        async def health_settled(telemetry: Any) -> Any:
+            # The first health update is MAVSDK's default (all false) until SYS_STATUS and
+            # HOME_POSITION arrive: take the last update within 3 s.
+            last = None
+
+            async def collect() -> None:
+                nonlocal last
+                async for health in telemetry.subscribe_health():
+                    last = health
+
+            with contextlib.suppress(asyncio.TimeoutError):
+                await asyncio.wait_for(collect(), timeout=3.0)
+            return last
 
         out = asyncio.run(asyncio.wait_for(session(), timeout=45.0))
     assert out["attitude"].yaw_deg == pytest.approx(0.0, abs=1.0)
@@ -195,6 +209,8 @@ def test_mavsdk_connects_sets_rates_and_reads_telemetry(sitl_process) -> None:
     assert 12.0 < out["battery"].voltage_v < 17.0
     assert out["battery"].remaining_percent > 90.0
     health = out["health"]
+    print("health", health, "requests", [(x.command, x.param1) for _, x in relay.sent("COMMAND_LONG")],
+          "sys_status", len(relay.received("SYS_STATUS")))
     assert health.is_gyrometer_calibration_ok and health.is_accelerometer_calibration_ok
     assert health.is_magnetometer_calibration_ok and health.is_home_position_ok
     acks = relay.received("COMMAND_ACK")

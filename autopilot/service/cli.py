@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 import asyncio
 import logging
+import math
 import signal
 import sys
 import time
@@ -91,6 +92,9 @@ def overrides_from_args(args: argparse.Namespace) -> dict[str, object]:
 
 def run(args: argparse.Namespace) -> int:
     """Run the service until stopped (or ``--duration`` s); exit 2 on a configuration error."""
+    if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
+        print(f"--duration must be a finite number of seconds > 0, got {args.duration}", file=sys.stderr)
+        return 2
     try:
         config = load_service_config(args.config, overrides_from_args(args))
     except ConfigError as exc:

@@ -266,14 +266,19 @@ def encode_command(command: str) -> bytes:
     return json.dumps({"schema": SCHEMA_VERSION, "command": command}).encode()
 
 
+def _is_schema(value: object) -> bool:
+    """The schema field is this version as a JSON integer (``true`` and ``1.0`` are not 1)."""
+    return type(value) is int and value == SCHEMA_VERSION
+
+
 def decode_command(payload: bytes) -> str:
     """The command named by a ``<prefix>/command`` payload; SchemaError when it is not one."""
     try:
         data = json.loads(payload)
     except (ValueError, UnicodeDecodeError) as exc:
         raise SchemaError(f"command is not JSON: {exc}") from exc
-    if not isinstance(data, dict) or data.get("schema") != SCHEMA_VERSION:
-        raise SchemaError(f"command needs schema {SCHEMA_VERSION}: {data!r}")
+    if not isinstance(data, dict) or not _is_schema(data.get("schema")):
+        raise SchemaError(f"command needs schema {SCHEMA_VERSION} (an integer): {data!r}")
     command = data.get("command")
     if command not in COMMANDS:
         raise SchemaError(f"unknown command {command!r}; known: {', '.join(COMMANDS)}")
@@ -330,7 +335,7 @@ def _load_json(payload: bytes, kind: str) -> dict[str, Any]:
         raise SchemaError(f"not JSON: {exc}") from exc
     if not isinstance(obj, dict):
         raise SchemaError("expected a JSON object")
-    if obj.get("schema") != SCHEMA_VERSION:
+    if not _is_schema(obj.get("schema")):
         raise SchemaError(f"schema version {obj.get('schema')!r}, this reader knows {SCHEMA_VERSION}")
     if obj.get("kind") != kind:
         raise SchemaError(f"expected kind {kind!r}, got {obj.get('kind')!r}")
