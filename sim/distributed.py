@@ -67,10 +67,12 @@ class LocalRunner:
 
 class DaskRunner:
     """The tasks on a ``distributed.Client``'s cluster, all submitted at once; results gathered
-    in task order. A task's exception is raised here (the first in task order)."""
+    in task order. A task's exception is raised here (the first in task order). After a run,
+    ``workers_used`` lists the addresses of the workers that held a result."""
 
     def __init__(self, client: Any) -> None:
         self.client = client
+        self.workers_used: list[str] = []
 
     def run(self, fn: Callable[[Any, ProgressCallback | None], R], tasks: Sequence[Any],
             weights: Sequence[int], progress: ProgressCallback | None = None) -> list[R]:
@@ -89,6 +91,8 @@ class DaskRunner:
                 if future.status == "error":
                     break
             results: list[R] = self.client.gather(futures, errors="raise")
+            held = self.client.who_has(futures)
+            self.workers_used = sorted({a for addresses in held.values() for a in addresses})
         finally:
             for f in futures:
                 f.release()

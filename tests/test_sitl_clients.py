@@ -157,13 +157,18 @@ MAVSDK_AVAILABLE = importlib.util.find_spec("mavsdk") is not None
 
 @pytest.mark.timeout(90)
 @pytest.mark.skipif(not MAVSDK_AVAILABLE, reason="mavsdk is not installed (pip install mavsdk)")
-def test_mavsdk_connects_sets_rates_and_reads_telemetry(sitl_process) -> None:
+def test_mavsdk_connects_sets_rates_and_reads_telemetry(sitl_process, udp_clients) -> None:
     import asyncio
 
     from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
     from mavsdk.asyncio.plugins.telemetry.telemetry import TelemetryAsync
 
     sitl = sitl_process()
+    # MAVSDK asks for ATTITUDE, GLOBAL_POSITION_INT and BATTERY_STATUS but expects SYS_STATUS to
+    # stream by itself; with ArduSub's SRn_EXT_STAT = 0 it does not, and MAVSDK's health stays
+    # "not calibrated" (checked below). Another GCS on the link asks for it, as QGC would.
+    other_gcs = udp_clients(sitl.port)
+    other_gcs.interval(m.MAVLINK_MSG_ID_SYS_STATUS, 2.0)
     with relay_to(sitl.port) as relay:
 
         async def first(gen: Any) -> Any:
@@ -209,10 +214,11 @@ def test_mavsdk_connects_sets_rates_and_reads_telemetry(sitl_process) -> None:
     assert 12.0 < out["battery"].voltage_v < 17.0
     assert out["battery"].remaining_percent > 90.0
     health = out["health"]
-    print("health", health, "requests", [(x.command, x.param1) for _, x in relay.sent("COMMAND_LONG")],
-          "sys_status", len(relay.received("SYS_STATUS")))
-    assert health.is_gyrometer_calibration_ok and health.is_accelerometer_calibration_ok
-    assert health.is_magnetometer_calibration_ok and health.is_home_position_ok
+    assert relay.received("SYS_STATUS")
+    assert health.is_gyrometer_calibration_ok and health.is_accelerometer_calibration_ok, health
+    assert health.is_magnetometer_calibration_ok and health.is_home_position_ok, health
+    requested = {int(x.param1) for _, x in relay.sent("COMMAND_LONG", command=m.MAV_CMD_REQUEST_MESSAGE)}
+    assert {m.MAVLINK_MSG_ID_AUTOPILOT_VERSION, m.MAVLINK_MSG_ID_HOME_POSITION} <= requested
     acks = relay.received("COMMAND_ACK")
     assert acks and all(a.result != m.MAV_RESULT_UNSUPPORTED or a.command not in (
         m.MAV_CMD_SET_MESSAGE_INTERVAL, m.MAV_CMD_REQUEST_MESSAGE) for _, a in acks)

@@ -255,6 +255,6 @@ def test_installed_wheel_runs_from_anywhere_with_its_bundled_config(installed: d
     out = _check(_run([exe, "montecarlo", "--vehicles", "1", "--duration", "2", "--paths", "straight",
                        "--laws", "BB+BSMC", "--no-progress"], cwd=work, env=env), "montecarlo")
     assert "BB+BSMC" in out
-    _check(_run([exe, "demo", "--paths", "straight", "--duration", "3", "--speed", "5", "--settle", "1",
+    _check(_run([exe, "demo", "--paths", "straight", "--duration", "3", "--speed", "5",
                  "--bound", "1e9", "--out", str(work / "demo")], cwd=work, env=env, timeout=120), "demo")
     assert (work / "demo" / "demo.json").is_file()
