@@ -9,7 +9,7 @@ mavlink:
   # stick/RC kinds (ArduSub drops their messages from others); vehicle_sysid for ardusub-guided.
   source_component: 191           # MAV_COMP_ID_ONBOARD_COMPUTER
   vehicle_sysid: 1
-  # signing: {key_hex: <64 hex digits>}   or   {passphrase: "..."}
+  # signing: {key_hex: "<64 hex digits>"}   or   {passphrase: "..."}   (uuv-autopilot keygen, setup-signing)
   heartbeat_timeout: 30.0         # s to wait for the vehicle's first heartbeat
   link_timeout: 3.0               # s without a vehicle heartbeat = link lost
   gcs_listen: ""                  # HOST:PORT: route a ground station through the service ("" = off; run --gcs-listen)
@@ -55,6 +55,12 @@ telemetry:
   listen: [tcp/127.0.0.1:7447]
   connect: []
   encoding: json
+  # Operator commands (pause, resume, engage, clear_geofence, arm, disarm) are OFF until operators
+  # are named and can log in (docs/telemetry.md): usrpwd: {dictionary_file: FILE} + operators: [alice],
+  # or mutual TLS (tls: {enable_mtls: true, ...}, a tls/ listen endpoint) + operator_certs: [CN].
+  operators: []
+  command_rate: 5.0               # commands/s admitted (token bucket), excess refused and counted
+  command_burst: 10
 
 recording:
   directory: runs                 # a time-stamped folder is made inside; "" = no recording

@@ -16,6 +16,9 @@ COPY pyproject.toml README.md /src/
 COPY autopilot /src/autopilot
 COPY sim /src/sim
 COPY config /src/config
+# Unset by default. For linux/arm/v7, where PyPI has no numpy/scipy wheels:
+#   --build-arg PIP_EXTRA_INDEX_URL=https://www.piwheels.org/simple
+ARG PIP_EXTRA_INDEX_URL
 RUN pip install --no-cache-dir /src \
  && rm -rf /src \
  && useradd --create-home uuv

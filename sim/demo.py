@@ -131,7 +131,22 @@ def fly(path: str, args: argparse.Namespace, out: Path) -> PathResult:
         if service is not None:
             service.stop()
         sitl.stop()
+    copy_mcap(run_dir / "rec", out / f"flight_{path}.mcap")
     return analyse(path, args, run_dir, truth_path, states, statuses)
+
+
+def copy_mcap(rec_dir: Path, target: Path) -> Path | None:
+    """Copy the service's newest ``flight.mcap`` (``rec_dir/<stamp>/``) to ``target`` so the
+    demo's folder holds one per path to open in Foxglove; None (and a note) if there is none."""
+    import shutil
+
+    found = sorted(rec_dir.glob("*/flight.mcap"))
+    if not found:
+        print(f"demo: no flight.mcap under {rec_dir}", file=sys.stderr)
+        return None
+    shutil.copyfile(found[-1], target)
+    print(f"demo: {target} (open in Foxglove with docs/foxglove-layout.json)", file=sys.stderr)
+    return target
 
 
 def analyse(path: str, args: argparse.Namespace, run_dir: Path, truth_path: Path,

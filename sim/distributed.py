@@ -84,7 +84,7 @@ class DaskRunner:
         index = {f.key: i for i, f in enumerate(futures)}
         done = 0
         try:
-            for future in as_completed(futures):
+            for future in as_completed(futures, loop=self.client.loop):
                 done += weights[index[future.key]]
                 if progress is not None:
                     progress(done, total)

@@ -1017,6 +1017,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--gains", help="controller gains YAML (default config/controller.yaml)")
     parser.add_argument("--json", type=Path, help="write the metrics and config as JSON here")
     parser.add_argument("--plots", type=Path, help="write the PNG figures into this directory")
+    parser.add_argument("--mcap", type=Path, metavar="DIR",
+                        help="write one MCAP per run into this directory (open in Foxglove)")
     parser.add_argument("--jobs", type=int, default=None,
                         help="worker processes to share the runs over (default: one per available CPU, "
                              "at most 8; 1 = all in this process)")
@@ -1055,6 +1057,10 @@ def run(args: argparse.Namespace) -> int:
         if args.plots:
             from sim.plots import write_figures
             for path in write_figures(result.logs, args.plots):
+                print(f"wrote {path}", file=sys.stderr)
+        if getattr(args, "mcap", None):
+            from sim.mcap_export import write_study_mcaps
+            for path in write_study_mcaps(result.logs, args.mcap):
                 print(f"wrote {path}", file=sys.stderr)
     except OSError as exc:
         print(f"compare: cannot write the output: {exc}", file=sys.stderr)

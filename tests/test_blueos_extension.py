@@ -209,6 +209,8 @@ def _config_ports(config: ServiceConfig) -> set[str]:
     ports = {f"{EndpointAddress.parse(config.link.url).port}/udp"}
     if config.gcs.listen:
         ports.add(f"{parse_host_port(config.gcs.listen)[1]}/udp")
+    if config.foxglove is not None:
+        ports.add(f"{config.foxglove[1]}/tcp")
     for endpoint in config.telemetry.listen:
         proto, _, address = endpoint.partition("/")
         ports.add(f"{address.rpartition(':')[2]}/{proto}")
@@ -328,8 +330,12 @@ def test_readme_and_index_link_the_page() -> None:
     assert "(blueos.md)" in (ROOT / "docs" / "README.md").read_text()
 
 
-def test_config_is_yaml_with_the_documented_keys() -> None:
+def test_config_has_the_keys_of_the_main_config() -> None:
+    """Same sections and keys as config/service.yaml: a key the main config gains shows up here,
+    so that the BlueOS config is reviewed with it (values may differ)."""
     data = yaml.safe_load((BLUEOS_DIR / "service.yaml").read_text())
     base = yaml.safe_load((ROOT / "config" / "service.yaml").read_text())
-    # Same sections as the main config: a key the main config gains shows up here as a diff.
     assert set(data) == set(base)
+    for name, section in base.items():
+        if isinstance(section, dict):
+            assert set(data[name]) == set(section), name

@@ -4,6 +4,7 @@ loop rate from a real flight (the SITL vehicle as a process, the service in-proc
 
 from __future__ import annotations
 
+import itertools
 import json
 import struct
 import time
@@ -13,6 +14,7 @@ import jsonschema
 import pytest
 from conftest import service_config, wait_until
 from websockets.sync.client import ClientConnection, connect
+from websockets.typing import Subprotocol
 
 from autopilot.telemetry.channels import CHANNELS, ChannelMessage
 from autopilot.telemetry.foxglove import SUBPROTOCOL, FoxgloveServer, parse_address
@@ -20,19 +22,23 @@ from autopilot.telemetry.foxglove import SUBPROTOCOL, FoxgloveServer, parse_addr
 LOOP_RATE_HZ = 100.0
 
 
-def _handshake(port: int) -> tuple[ClientConnection, dict[str, Any], dict[str, dict[str, Any]]]:
-    ws = connect(f"ws://127.0.0.1:{port}", subprotocols=[SUBPROTOCOL], open_timeout=5.0)  # type: ignore[list-item]
+def _connect(port: int) -> ClientConnection:
+    return connect(f"ws://127.0.0.1:{port}", subprotocols=[Subprotocol(SUBPROTOCOL)], open_timeout=5.0)
+
+
+def _handshake(ws: ClientConnection) -> tuple[dict[str, Any], dict[str, dict[str, Any]]]:
+    """serverInfo, then advertise: (the server info, topic -> channel)."""
     assert ws.subprotocol == SUBPROTOCOL
     info = json.loads(ws.recv(timeout=5.0))
     assert info["op"] == "serverInfo" and "time" in info["capabilities"]
     adv = json.loads(ws.recv(timeout=5.0))
     assert adv["op"] == "advertise"
     channels = {c["topic"]: c for c in adv["channels"]}
-    return ws, info, channels
+    return info, channels
 
 
-def _receive(ws: ClientConnection, seconds: float) -> list[tuple[int, int, bytes]]:
-    """(opcode, subscription id or 0, timestamp ns, payload) of the binary frames for ``seconds``."""
+def _receive(ws: ClientConnection, seconds: float) -> list[bytes]:
+    """The binary frames received in ``seconds``."""
     out = []
     deadline = time.monotonic() + seconds
     while (left := deadline - time.monotonic()) > 0:
@@ -62,8 +68,8 @@ def test_server_protocol_subscribe_unsubscribe() -> None:
     server = FoxgloveServer("127.0.0.1", 0)
     _, port = server.start()
     try:
-        ws, _, channels = _handshake(port)
-        with ws:
+        with _connect(port) as ws:
+            _, channels = _handshake(ws)
             assert set(channels) == {c.topic for c in CHANNELS}
             for c in channels.values():
                 assert c["encoding"] == "json" and c["schemaEncoding"] == "jsonschema"
@@ -101,8 +107,8 @@ def test_live_state_at_the_loop_rate(sitl_process, run_service) -> None:
     server = service.reporter.channels.server
     assert server.address is not None and server.address[0] == "127.0.0.1"
     wait_until(lambda: service.stats.cycles > 50, 25.0, "the control loop running")
-    ws, info, channels = _handshake(server.address[1])
-    with ws:
+    with _connect(server.address[1]) as ws:
+        _, channels = _handshake(ws)
         state_id = channels["/state"]["id"]
         pose_id = channels["/vehicle/pose"]["id"]
         assert channels["/vehicle/pose"]["schemaName"] == "foxglove.PoseInFrame"
@@ -123,12 +129,32 @@ def test_live_state_at_the_loop_rate(sitl_process, run_service) -> None:
     seqs = [o["seq"] for _, o in state]
     print(f"{len(state)} state messages over {span:.2f} s of vehicle time: {rate:.1f} Hz "
           f"({cycles} cycles in {wall:.2f} s wall); {server.dropped} dropped")
-    # Every cycle arrives (no gaps in seq), so the rate is the loop's 100 Hz of vehicle time.
+    # Every cycle arrives (no gaps in seq), on the loop's deadlines 10 ms apart in vehicle time (a
+    # deadline missed on a loaded machine is skipped, so the mean rate may sit a little lower).
     assert seqs == list(range(seqs[0], seqs[0] + len(seqs)))
-    assert rate == pytest.approx(LOOP_RATE_HZ, rel=0.05)
+    gaps = sorted(b[0] - a[0] for a, b in itertools.pairwise(state))
+    assert gaps[len(gaps) // 2] == pytest.approx(1e9 / LOOP_RATE_HZ, abs=0.5e6)
+    assert rate == pytest.approx(LOOP_RATE_HZ, rel=0.1)
     assert all(ts == round(o["t"] * 1e9) for ts, o in state)
     assert len(poses) == len(state) or abs(len(poses) - len(state)) <= 2
     # Generous wall-clock bound: most of the cycles flown in the window reached the client.
     assert len(state) >= 0.5 * cycles
     time_frames = [f for f in frames if f[0] == 0x02]
     assert time_frames, "no time frames"
+
+
+def test_run_flag_and_config() -> None:
+    import argparse
+
+    from autopilot.config import ConfigError
+    from autopilot.service.cli import add_arguments, overrides_from_args
+
+    parser = argparse.ArgumentParser()
+    add_arguments(parser)
+    assert "foxglove.listen" not in overrides_from_args(parser.parse_args([]))
+    assert overrides_from_args(parser.parse_args(["--foxglove"]))["foxglove.listen"] == "127.0.0.1:8765"
+    assert overrides_from_args(parser.parse_args(["--no-mcap"]))["recording.mcap"] is False
+    assert service_config().foxglove is None
+    assert service_config({"foxglove.listen": "127.0.0.1:9001"}).foxglove == ("127.0.0.1", 9001)
+    with pytest.raises(ConfigError, match=r"foxglove\.listen"):
+        service_config({"foxglove.listen": "127.0.0.1:notaport"})

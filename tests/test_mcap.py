@@ -107,7 +107,8 @@ def test_channel_tap_writes_every_channel(tmp_path: Path) -> None:
         assert log_time == publish_time == time_ns(obj["t"]) == _stamp_ns(obj)
     assert msgs["/state"][0][0] == time_ns(100.0)
     # The early packet is stamped by the first cycle's clock, the others near their cycle.
-    assert all(abs(lt - time_ns(100.0)) < 5 * 10**9 for lt, _, _ in msgs["/mavlink/in"] + msgs["/mavlink/out"])
+    packets = msgs["/mavlink/in"] + msgs["/mavlink/out"]
+    assert all(abs(lt - time_ns(100.0)) < 5 * 10**9 for lt, _, _ in packets)
     static = [o for _, _, o in msgs["/tf"] if o["child_frame_id"] == "ned"]
     assert static and static[0]["parent_frame_id"] == "world"
     assert tuple(static[0]["rotation"][k] for k in "xyzw") == NED_IN_WORLD

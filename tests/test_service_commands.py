@@ -12,7 +12,14 @@ import time
 from pathlib import Path
 
 import pytest
-from conftest import connect_subscriber, free_tcp_port, free_udp_port, login, operator_overrides, service_config
+from conftest import (
+    connect_subscriber,
+    free_tcp_port,
+    free_udp_port,
+    login,
+    operator_overrides,
+    service_config,
+)
 
 from autopilot.service.app import Phase
 from autopilot.telemetry.schema import EventSample

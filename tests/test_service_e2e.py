@@ -262,22 +262,20 @@ def test_vehicle_killed_neutral_within_watchdog_then_recovers(tmp_path: Path, si
         raised = [e for e in collector.events() if e.event == "failsafe_enter"]
         assert any(e.cause == "stale_state" for e in raised), collector.events()
 
-        # A new vehicle on the same port: the service re-engages and the failsafe clears.
+        # A new vehicle on the same port (a restarted ArduSub: disarmed). The failsafe clears,
+        # the service is ready again, and it does NOT arm the vehicle by itself: the pilot has
+        # authority (an operator's arm or engage brings it back: tests/test_pilot_authority.py).
         t_restart = time.monotonic()
         sitl_process("-v", port=port)
-        t_ok = collector.wait(lambda: collector.engaged_since(t_restart), 30.0,
-                              "status engaged with no failsafe after the restart")
+        t_ok = collector.wait(lambda: any(s.mode == "ready" and not s.failsafe
+                                          for s in collector.statuses(t_restart)), 30.0,
+                              "status ready with no failsafe after the restart")
         print(f"recovered {t_ok - t_restart:.1f} s after the restart")
-        try:
-            collector.wait(lambda: sum(1 for s in collector.states(since=t_ok) if np.any(s.tau != 0.0)) > 50,
-                           5.0, "engaged state samples (non-zero tau) after the recovery")
-        except AssertionError as exc:
-            recent = collector.states(since=t_ok)
-            raise AssertionError(
-                f"{exc}; {len(recent)} state samples since, last t/tau "
-                f"{[(round(s.t, 2), s.tau.round(2).tolist()) for s in recent[-3:]]}; statuses "
-                f"{[(s.mode, s.failsafe, s.armed) for s in collector.statuses(t_restart)]}; "
-                f"service log tail:\n{service.text()[-1500:]}") from None
+        time.sleep(3.0)  # longer than the service's old 2 s re-arm
+        after_restart = collector.statuses(t_ok)
+        assert after_restart and all(not s.armed and s.mode != "engaged" for s in after_restart), \
+            [(s.mode, s.armed, s.failsafe) for s in after_restart]
+        assert all(np.all(s.tau == 0.0) for s in collector.states(since=t_ok))
         assert service.stop() == 0
     finally:
         if collector is not None:

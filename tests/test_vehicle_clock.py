@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from autopilot.service.vehicle_clock import VehicleClock
+from autopilot.service.vehicle_clock import ClockVerdict, VehicleClock
 
 
 @pytest.mark.parametrize("speed", [1.0, 5.0, 10.0])
@@ -25,9 +25,14 @@ def test_slightly_older_stamp_is_ignored_and_reboot_restarts() -> None:
     assert clock.add(0.0, 10.0)
     assert not clock.add(0.01, 9.99)  # reordered datagram
     assert clock.latest.vehicle == 10.0
-    assert clock.add(0.02, 0.5)  # far behind: the vehicle rebooted
-    assert clock.resets == 1
-    assert clock.latest.vehicle == 0.5
+    # far behind: a reboot candidate, confirmed by the stamps that follow it on the new timeline
+    assert clock.observe(0.02, 0.5) is ClockVerdict.CANDIDATE
+    for k in range(1, clock.reboot_confirm):
+        assert clock.observe(0.02 + 0.01 * k, 0.5 + 0.01 * k) is ClockVerdict.CANDIDATE
+    assert clock.observe(0.02 + 0.01 * clock.reboot_confirm, 0.5 + 0.01 * clock.reboot_confirm) \
+        is ClockVerdict.REBOOT
+    assert clock.resets == 1 and clock.reboots == 1
+    assert clock.latest.vehicle == pytest.approx(0.5 + 0.01 * clock.reboot_confirm)
 
 
 def test_no_stamp_yet_is_an_error() -> None:
@@ -66,8 +71,54 @@ def test_a_restart_after_a_silence_is_a_reboot_even_when_the_clock_is_close() ->
     for k in range(350):
         clock.add(0.01 * k, 0.01 * k)
     assert clock.reboots == 0
-    clock.add(6.5, 1.6)
-    assert clock.reboots == 1 and clock.latest.vehicle == 1.6
+    for k in range(clock.reboot_confirm + 1):
+        clock.add(6.5 + 0.01 * k, 1.6 + 0.01 * k)
+    assert clock.reboots == 1 and clock.latest.vehicle == pytest.approx(1.6 + 0.01 * clock.reboot_confirm)
     # Silence with the clock still going forward (a link outage): the fit restarts, no reboot.
     clock.add(9.0, 4.2)
     assert clock.reboots == 1 and clock.resets == 2 and not clock.fitted
+
+
+
+def flying_clock() -> VehicleClock:
+    clock = VehicleClock()
+    for k in range(300):  # 3 s of ATTITUDE at 100 Hz, real time
+        clock.add(0.01 * k, 100.0 + 0.01 * k)
+    assert clock.fitted
+    return clock
+
+
+def test_one_stamp_an_hour_ahead_is_rejected_and_counted() -> None:
+    clock = flying_clock()
+    assert clock.observe(3.0, 100.0 + 3600.0) is ClockVerdict.FUTURE
+    assert clock.rejected_future == 1
+    assert clock.observe(3.01, 103.01) is ClockVerdict.ACCEPTED  # the vehicle's next stamp
+    assert clock.reboots == 0 and clock.resets == 0
+
+
+def test_stamps_two_seconds_ahead_every_1_5_s_move_nothing() -> None:
+    clock = flying_clock()
+    for k in range(300, 1800):  # 15 s, with a spoof 1.9 s ahead every 1.5 s
+        local = 0.01 * k
+        if k % 150 == 0:
+            assert clock.observe(local, 100.0 + local + 1.9) is ClockVerdict.FUTURE
+        assert clock.observe(local, 100.0 + local) is ClockVerdict.ACCEPTED
+    assert clock.rejected_future == 10 and clock.reboots == 0 and clock.resets == 0
+
+
+def test_a_spoofed_stamp_near_zero_is_refuted_by_the_running_clock() -> None:
+    clock = flying_clock()
+    assert clock.observe(3.0, 0.2) is ClockVerdict.CANDIDATE  # looks like a restart...
+    assert clock.observe(3.01, 103.01) is ClockVerdict.ACCEPTED  # ...but the vehicle goes on
+    assert clock.reboots_refuted == 1 and clock.reboots == 0
+
+
+def test_random_stamps_from_fuzz_never_make_a_reboot() -> None:
+    rng = np.random.default_rng(11)
+    clock = flying_clock()
+    for k in range(300, 6300):  # 60 s with a fuzzed stamp between every two real ones
+        local = 0.01 * k
+        clock.observe(local, float(rng.uniform(0.0, 4e6)))
+        clock.observe(local + 0.001, 100.0 + local)
+    assert clock.reboots == 0
+    assert clock.vehicle_time(63.0) == pytest.approx(163.0, abs=0.05)

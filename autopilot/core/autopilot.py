@@ -276,7 +276,7 @@ class Autopilot:
             if armed:
                 self._take_over("armed by someone else")
             else:
-                self._take_over("disarmed by the pilot")
+                self._take_over(self.DISARMED_BY_PILOT)
             self._armed_by_us = False
         if exp is not None and self._expect_armed is exp:
             exp.left -= 1
@@ -304,6 +304,7 @@ class Autopilot:
         return False
 
     TOPSIDE_LOST = "ground station lost"
+    DISARMED_BY_PILOT = "disarmed by the pilot"
     """The hold reason of :meth:`observe_topside` (a lost ground station)."""
 
     def observe_topside(self, alive: bool) -> bool:
@@ -329,14 +330,23 @@ class Autopilot:
         self._observed = None
         # A restarted vehicle comes back disarmed: its next heartbeat is a new baseline, not the
         # pilot's doing; and nothing the core asked for before the restart is expected any more.
+        self._forget_vehicle()
+        # The disarm its restart showed (often before the restart itself is confirmed by the
+        # stamps) was the restart's, not the pilot's.
+        if self._hold == self.DISARMED_BY_PILOT:
+            self._hold = None
+        if self.estimator is not None:
+            self.estimator.reset()
+        self.mission.reset()
+
+    def _forget_vehicle(self) -> None:
+        """The next heartbeat is a new baseline (after a restart or a lost link): what changed
+        meanwhile cannot be told apart from the restart, and nothing asked before is expected."""
         self._vehicle_seen = False
         self._armed_by_us = False
         self._expect_armed = None
         self._expect_mode = None
         self._vehicle_mode = None
-        if self.estimator is not None:
-            self.estimator.reset()
-        self.mission.reset()
 
     def command(self, name: str) -> CommandReply:
         """An operator command (``COMMANDS``); an unknown one is rejected, never raised."""
@@ -382,6 +392,8 @@ class Autopilot:
         """One control cycle at vehicle time ``t`` (s), ``dt`` (s) since the previous one."""
         est, estimate_error = self._estimate(t)
         h = health if health is not None else Health.ideal(t)
+        if not h.link_alive and self._vehicle_seen:
+            self._forget_vehicle()
         position = None
         if est is not None and np.ndim(est.eta) == 1:
             position = (float(est.eta[0]), float(est.eta[1]))

@@ -85,7 +85,7 @@ def write_key_file(path: str | os.PathLike[str], key: bytes, *, force: bool = Fa
 
 def yaml_snippet(key: bytes) -> str:
     """The service.yaml lines that turn signing on with ``key``."""
-    return f"mavlink:\n  signing:\n    key_hex: {key.hex()}\n"
+    return f"mavlink:\n  signing:\n    key_hex: \"{key.hex()}\"\n"
 
 
 def write_key_to_config(path: str | os.PathLike[str], key: bytes) -> None:
@@ -105,7 +105,7 @@ def write_key_to_config(path: str | os.PathLike[str], key: bytes) -> None:
                 if lines[i].strip() and not lines[i].startswith((" ", "\t", "#"))), len(lines))
     body = [i for i in range(start + 1, end) if lines[i].strip() and not lines[i].lstrip().startswith("#")]
     indent = (re.match(r"^\s*", lines[body[0]]).group(0) if body else "  ")  # type: ignore[union-attr]
-    new_line = f"{indent}signing: {{key_hex: {key.hex()}}}\n"
+    new_line = f"{indent}signing: {{key_hex: \"{key.hex()}\"}}\n"  # quoted: digits alone read as a number
     found = None
     for i in range(start + 1, end):
         if re.match(rf"^{indent}#?\s*signing:", lines[i]):

@@ -209,7 +209,8 @@ def service_config_from_mapping(data: Mapping[str, Any], source: str) -> Service
         if not sysid_given:
             link = dataclasses.replace(link, source_system=own)
         elif link.source_system != own:
-            gcs_note = " (ArduSub's GCS sysid, SYSID_MYGCS)" if link.source_system == GCS_SYSID_DEFAULT else ""
+            gcs_note = (" (ArduSub's GCS sysid, SYSID_MYGCS)" if link.source_system == GCS_SYSID_DEFAULT
+                        else "")
             raise mav.error("source_system",
                             f"output.kind {kind} sends as the vehicle's companion: source_system must "
                             f"be the vehicle's sysid {own} (mavlink.vehicle_sysid), got "

@@ -27,12 +27,15 @@ from autopilot.link.tlog import TlogWriter
 from autopilot.link.transport import MavlinkEndpoint
 from autopilot.service.config import ServiceConfig
 from autopilot.service.streams import StreamMonitor
-from autopilot.service.vehicle_clock import VehicleClock
+from autopilot.service.vehicle_clock import ClockVerdict, VehicleClock
 
 log = logging.getLogger("autopilot.service")
 
 CLOCK_MESSAGES = frozenset({"ATTITUDE", "LOCAL_POSITION_NED", "SYSTEM_TIME", "GLOBAL_POSITION_INT"})
 """Messages whose ``time_boot_ms`` feeds the vehicle clock."""
+
+_DROPPED = frozenset({ClockVerdict.FUTURE, ClockVerdict.CANDIDATE, ClockVerdict.INVALID})
+"""Clock verdicts whose message is dropped whole (autopilot/service/vehicle_clock.py)."""
 
 RECONFIGURE_AFTER_S = 2.0
 """Without fresh state for this long (local s) while the link is up, the streams are asked again."""
@@ -54,7 +57,8 @@ class VehicleSession:
         self.last_state: float | None = None
         self.link_up = False
         self.counters: dict[str, int] = {"measurements_rejected": 0, "vehicle_reboots": 0,
-                                         "reconnects": 0, "acks": 0, "nacks": 0}
+                                         "reconnects": 0, "acks": 0, "nacks": 0,
+                                         **{f"stamps_{v.value}": 0 for v in _DROPPED}}
         self._last_stream_request = -math.inf
         self.streams = StreamMonitor(config.streams, config.min_rates)
         self.counters.update({"stream_rerequests": 0, "stream_shortfalls": 0})
@@ -90,7 +94,12 @@ class VehicleSession:
             self.counters["acks" if msg.result == mavlink2.MAV_RESULT_ACCEPTED else "nacks"] += 1
             return
         if mtype in CLOCK_MESSAGES:
-            self.clock.add(now, msg.time_boot_ms / 1000.0)
+            verdict = self.clock.observe(now, msg.time_boot_ms / 1000.0)
+            if verdict in _DROPPED:
+                # a stamp the clock cannot believe (ahead of the local clock, or on a timeline
+                # not confirmed yet): its measurements are not believed either
+                self.counters[f"stamps_{verdict.value}"] += 1
+                return
             if self.clock.reboots != self._clock_reboots_seen:
                 self._vehicle_rebooted()
         decoded = decode_measurements(msg)

@@ -10,14 +10,39 @@ fit over a sliding window that is insensitive to queueing: a stamp can only arri
 window's first third and that of its last third, and the offset puts the line through the
 least-delayed sample of the window. A busy companion therefore does not slow its own view of
 the vehicle's clock. Local times are passed in explicitly; there is no hidden clock here.
+
+No single packet moves this clock far (an unsigned link lets anyone stamp a packet):
+
+- a stamp further ahead than the local clock allows (the newest stamp plus the elapsed local
+  time at the fitted rate, or at ``max_rate`` before the fit, plus ``forward_slack``) is
+  rejected and counted (``rejected_future``);
+- a stamp far behind the newest (``reboot_jump``, or any stamp behind it after ``silence`` s of
+  no stamps) only makes a reboot *candidate*. It becomes a reboot when ``reboot_confirm`` more
+  stamps follow it consistently (in order, as fast as the local clock allows) with no stamp of
+  the old timeline among them; one old-timeline stamp drops the candidate (counted in
+  ``reboots_refuted``). A real reboot stops the old timeline; a spoofed stamp does not.
+
+:meth:`observe` says what became of each stamp (:class:`ClockVerdict`), so the caller can drop
+the measurements of a rejected or unconfirmed stamp too.
 """
 
 from __future__ import annotations
 
+import enum
 import math
 from collections import deque
 from dataclasses import dataclass
 
+
+class ClockVerdict(enum.Enum):
+    """What :meth:`VehicleClock.observe` did with a stamp."""
+
+    ACCEPTED = "accepted"
+    REORDERED = "reordered"   # slightly behind the newest: ignored by the clock
+    FUTURE = "future"         # further ahead than the local clock allows: rejected
+    CANDIDATE = "candidate"   # on a new timeline, not confirmed yet: held back
+    REBOOT = "reboot"         # a confirmed reboot: the clock restarted on this stamp
+    INVALID = "invalid"       # not finite
 
 @dataclass(frozen=True)
 class ClockSample:
@@ -32,14 +57,18 @@ class VehicleClock:
 
     ``window`` (s, local) of samples fitted; ``min_samples`` before the rate is fitted;
     ``nominal_rate`` (vehicle s per local s) until then; a stamp ``reboot_jump`` s behind the
-    newest is a vehicle reboot; ``max_lead`` (s, vehicle) bounds the extrapolation ahead of the
-    newest stamp; ``refit_interval`` (s, local) between fits; ``silence`` (s, local) without
-    stamps after which a stamp behind the newest is taken as a reboot.
+    newest is a vehicle reboot candidate, confirmed by ``reboot_confirm`` consistent stamps;
+    ``max_lead`` (s, vehicle) bounds the extrapolation ahead of the newest stamp;
+    ``refit_interval`` (s, local) between fits; ``silence`` (s, local) without stamps after which
+    a stamp behind the newest is a reboot candidate; ``max_rate`` (vehicle s per local s) the
+    fastest clock believed before the fit; ``forward_slack`` (s, vehicle) how far ahead of the
+    local clock's prediction a stamp may be.
     """
 
     def __init__(self, window: float = 3.0, min_samples: int = 8, nominal_rate: float = 1.0,
                  reboot_jump: float = 2.0, max_lead: float = 1.0, refit_interval: float = 0.2,
-                 silence: float = 1.0) -> None:
+                 silence: float = 1.0, reboot_confirm: int = 5, max_rate: float = 50.0,
+                 forward_slack: float = 0.5) -> None:
         if window <= 0 or min_samples < 2 or nominal_rate <= 0:
             raise ValueError("window > 0, min_samples >= 2 and nominal_rate > 0 are required")
         self.window = window
@@ -49,6 +78,12 @@ class VehicleClock:
         self.max_lead = max_lead
         self.refit_interval = refit_interval
         self.silence = silence
+        self.reboot_confirm = reboot_confirm
+        self.max_rate = max_rate
+        self.forward_slack = forward_slack
+        self.rejected_future = 0
+        self.reboots_refuted = 0
+        self._candidate: list[ClockSample] = []
         self._last_fit = -float("inf")
         self._samples: deque[ClockSample] = deque()
         self._rate = nominal_rate
@@ -87,25 +122,69 @@ class VehicleClock:
         self.resets += 1
 
     def add(self, local: float, vehicle: float) -> bool:
-        """Add a stamp (local, vehicle: s); returns False (and ignores it) when it runs backwards
-        by a little or either time is not finite (a NaN would poison the fit).
+        """:meth:`observe`, True when the stamp was taken (accepted, or a confirmed reboot)."""
+        return self.observe(local, vehicle) in (ClockVerdict.ACCEPTED, ClockVerdict.REBOOT)
+
+    def _reachable(self, last: ClockSample, local: float, vehicle: float) -> bool:
+        """``vehicle`` is no further ahead of ``last`` than the local clock allows."""
+        rate = self._rate * 1.5 if self._fitted else self.max_rate
+        return vehicle - last.vehicle <= rate * max(0.0, local - last.local) + self.forward_slack
+
+    def observe(self, local: float, vehicle: float) -> ClockVerdict:
+        """Take a stamp (local, vehicle: s) or say why not (module docstring).
 
         A stamp far behind the newest one (more than ``reboot_jump`` s), or any stamp behind it
-        after ``silence`` s without stamps, means the vehicle restarted (``reboots``); any stamp
-        after such a silence starts the fit again, since the vehicle or the link may have been
-        stopped and the old stamps no longer describe the clock.
+        after ``silence`` s without stamps, starts a reboot candidate; confirmed, it is a vehicle
+        restart (``reboots``). A stamp after such a silence that is not behind starts the fit
+        again (the link may have been down: the old stamps no longer describe the clock).
         """
         if not (math.isfinite(local) and math.isfinite(vehicle)):
-            return False
+            return ClockVerdict.INVALID
         last = self.latest
-        if last is not None:
-            silent = local - last.local > self.silence
-            if vehicle < last.vehicle - self.reboot_jump or (silent and vehicle < last.vehicle):
-                self.reset(reboot=True)
-            elif silent:
-                self.reset()
-            elif vehicle < last.vehicle:
-                return False
+        if last is None:
+            self._append(local, vehicle)
+            return ClockVerdict.ACCEPTED
+        if self._candidate:
+            verdict = self._candidate_stamp(last, local, vehicle)
+            if verdict is not None:
+                return verdict
+        silent = local - last.local > self.silence
+        if vehicle < last.vehicle - self.reboot_jump or (silent and vehicle < last.vehicle):
+            self._candidate = [ClockSample(local, vehicle)]
+            return self._confirm_if_enough()
+        if not self._reachable(last, local, vehicle):
+            self.rejected_future += 1
+            return ClockVerdict.FUTURE
+        if silent:
+            self.reset()
+        elif vehicle < last.vehicle:
+            return ClockVerdict.REORDERED
+        self._append(local, vehicle)
+        return ClockVerdict.ACCEPTED
+
+    def _candidate_stamp(self, last: ClockSample, local: float, vehicle: float) -> ClockVerdict | None:
+        """A stamp while a reboot candidate is open: it extends the candidate, refutes it (a
+        stamp of the old timeline), or is neither (None: handle it normally)."""
+        head = self._candidate[-1]
+        if head.vehicle <= vehicle and self._reachable(head, local, vehicle) and vehicle < last.vehicle:
+            self._candidate.append(ClockSample(local, vehicle))
+            return self._confirm_if_enough()
+        if vehicle >= last.vehicle - self.reboot_jump and self._reachable(last, local, vehicle):
+            self.reboots_refuted += 1
+            self._candidate = []
+            return None
+        return ClockVerdict.CANDIDATE
+
+    def _confirm_if_enough(self) -> ClockVerdict:
+        if len(self._candidate) <= self.reboot_confirm:
+            return ClockVerdict.CANDIDATE
+        stamps, self._candidate = self._candidate, []
+        self.reset(reboot=True)
+        for s in stamps:
+            self._append(s.local, s.vehicle)
+        return ClockVerdict.REBOOT
+
+    def _append(self, local: float, vehicle: float) -> None:
         self._samples.append(ClockSample(local, vehicle))
         while self._samples and self._samples[-1].local - self._samples[0].local > self.window:
             self._samples.popleft()
@@ -115,7 +194,6 @@ class VehicleClock:
             self._fit()
             if self._fitted:
                 self._last_fit = local
-        return True
 
     def _fit(self) -> None:
         n = len(self._samples)

@@ -272,49 +272,50 @@ def static_transform(ns: int) -> ChannelMessage:
         "rotation": {"x": qx, "y": qy, "z": qz, "w": qw}}))
 
 
-def _body_transform(ns: int, eta: np.ndarray) -> ChannelMessage:
-    pose = ned_pose(eta)
-    return ChannelMessage("/tf", ns, _dumps({
-        "timestamp": _stamp(ns), "parent_frame_id": NED_FRAME, "child_frame_id": BODY_FRAME,
-        "translation": pose["position"], "rotation": pose["orientation"]}))
-
-
 def cycle_messages(rec: CycleRecord) -> list[ChannelMessage]:
     """The per-cycle messages of one control cycle (one on each of ``PER_CYCLE_TOPICS`` and the
     ``ned -> base_link`` transform)."""
     s = rec.state
     ns = time_ns(s.t)
-    ts = _stamp(ns)
-    t = _f(s.t)
-    eta, ref, err = (np.asarray(v, dtype=float) for v in (s.eta, s.eta_ref, s.error))
-    out = [
-        _body_transform(ns, eta),
-        ChannelMessage("/vehicle/pose", ns, _dumps({"timestamp": ts, "frame_id": NED_FRAME,
-                                                    "pose": ned_pose(eta)})),
-        ChannelMessage("/reference/pose", ns, _dumps({"timestamp": ts, "frame_id": NED_FRAME,
-                                                      "pose": ned_pose(ref)})),
-        ChannelMessage("/estimate", ns, _dumps({"timestamp": ts, "t": t, **dict(zip(
-            ("x", "y", "psi", "u", "v", "r"), _fl(np.concatenate([eta, s.nu])), strict=True))})),
-        ChannelMessage("/reference", ns, _dumps({"timestamp": ts, "t": t, **dict(zip(
-            ("x", "y", "psi", "x_dot", "y_dot", "psi_dot"), _fl(np.concatenate([ref, s.eta_ref_dot])),
-            strict=True))})),
-        ChannelMessage("/error", ns, _dumps({"timestamp": ts, "t": t, **dict(zip(
-            ("e_x", "e_y", "e_psi"), _fl(err), strict=True)),
-            "distance": _f(math.hypot(err[0], err[1]))})),
-        ChannelMessage("/command/velocity", ns, _dumps({"timestamp": ts, "t": t, **dict(zip(
-            ("u", "v", "r"), _fl(s.v_c), strict=True))})),
-        ChannelMessage("/command/tau", ns, _dumps({"timestamp": ts, "t": t, **dict(zip(
-            ("X", "Y", "N"), _fl(s.tau), strict=True)),
-            "achieved": dict(zip(("X", "Y", "N"), _fl(rec.achieved_tau), strict=True))})),
-        ChannelMessage("/thrusters", ns, _dumps({"timestamp": ts, "t": t, "thrust": _fl(s.thrust)})),
-        ChannelMessage("/setpoint", ns, _dumps({"timestamp": ts, "t": t, "message": rec.message,
-                                                "values": _fl(s.output), "scaled": bool(rec.scaled)})),
-        ChannelMessage("/mode", ns, _dumps({"timestamp": ts, "t": t, "mode": rec.mode,
-                                            "engaged": bool(rec.engaged), "failsafe": bool(rec.failsafe),
-                                            "causes": list(rec.causes)})),
-        ChannelMessage("/state", ns, _with_timestamp(state_to_json(s), ts)),
+    head = b'{"timestamp":' + _dumps(_stamp(ns)) + b',"t":' + _dumps_value(_f(s.t)) + b","
+    eta, nu, ref, ref_dot, err, v_c, tau = (_fl(v) for v in (s.eta, s.nu, s.eta_ref, s.eta_ref_dot,
+                                                             s.error, s.v_c, s.tau))
+    pose = ned_pose(np.asarray(s.eta, dtype=float))
+    ref_pose = _dumps(ned_pose(np.asarray(s.eta_ref, dtype=float)))
+    stamp = _dumps(_stamp(ns))
+    e_x, e_y = (v if v is not None else math.nan for v in err[:2])
+    dist = _f(math.hypot(e_x, e_y))
+
+    def msg(topic: str, body: Mapping[str, Any]) -> ChannelMessage:
+        return ChannelMessage(topic, ns, head + _dumps(body)[1:])
+
+    def frame(topic: str, pose_json: bytes) -> ChannelMessage:
+        return ChannelMessage(topic, ns, b'{"timestamp":' + stamp + b',"frame_id":"' + NED_FRAME.encode()
+                              + b'","pose":' + pose_json + b"}")
+
+    return [
+        ChannelMessage("/tf", ns, _dumps({
+            "timestamp": _stamp(ns), "parent_frame_id": NED_FRAME, "child_frame_id": BODY_FRAME,
+            "translation": pose["position"], "rotation": pose["orientation"]})),
+        frame("/vehicle/pose", _dumps(pose)),
+        frame("/reference/pose", ref_pose),
+        msg("/estimate", dict(zip(("x", "y", "psi", "u", "v", "r"), eta + nu, strict=True))),
+        msg("/reference", dict(zip(("x", "y", "psi", "x_dot", "y_dot", "psi_dot"), ref + ref_dot,
+                                   strict=True))),
+        msg("/error", {"e_x": err[0], "e_y": err[1], "e_psi": err[2], "distance": dist}),
+        msg("/command/velocity", {"u": v_c[0], "v": v_c[1], "r": v_c[2]}),
+        msg("/command/tau", {"X": tau[0], "Y": tau[1], "N": tau[2],
+                             "achieved": dict(zip(("X", "Y", "N"), _fl(rec.achieved_tau), strict=True))}),
+        msg("/thrusters", {"thrust": _fl(s.thrust)}),
+        msg("/setpoint", {"message": rec.message, "values": _fl(s.output), "scaled": bool(rec.scaled)}),
+        msg("/mode", {"mode": rec.mode, "engaged": bool(rec.engaged), "failsafe": bool(rec.failsafe),
+                      "causes": list(rec.causes)}),
+        ChannelMessage("/state", ns, _with_timestamp(state_to_json(s), _stamp(ns))),
     ]
-    return out
+
+
+def _dumps_value(v: Any) -> bytes:
+    return json.dumps(v, allow_nan=False).encode()
 
 
 def _with_timestamp(record: bytes, ts: Mapping[str, int]) -> bytes:

@@ -157,7 +157,7 @@ class FoxgloveServer:
             host, port = sock.getsockname()[:2]
             self.address = (str(host), int(port))
             self._ready.set()
-            log.info("foxglove websocket on ws://%s:%d", host, port)
+            log.debug("foxglove websocket on ws://%s:%d", host, port)
             await self._stopped.wait()
             server.close()
             await server.wait_closed()

@@ -69,3 +69,9 @@ recording:
   directory: /data/runs           # BlueOS: /usr/blueos/extensions/uuv-autopilot/runs on the vehicle
   tlog: true
   cycle_log: true
+  mcap: true                      # flight.mcap: typed channels for Foxglove (docs/telemetry.md)
+
+foxglove:
+  # Foxglove live view: off. To serve it on the tether, set e.g. 0.0.0.0:8765 and add
+  # "8765/tcp" to the permissions' ExposedPorts (the test checks they match).
+  listen: ""

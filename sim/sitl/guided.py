@@ -234,9 +234,8 @@ class GuidedControl:
         use_yaw, use_rate = not mask & YAW_IGNORE, not mask & YAW_RATE_IGNORE
         rate = float(msg.yaw_rate)
         if use_yaw:
-            yaw = float(msg.yaw)
-            self.yaw_goal = _wrap_pi(yaw + (heading if msg.coordinate_frame == mavlink.MAV_FRAME_BODY_OFFSET_NED
-                                            else 0.0))
+            relative = msg.coordinate_frame == mavlink.MAV_FRAME_BODY_OFFSET_NED
+            self.yaw_goal = _wrap_pi(float(msg.yaw) + (heading if relative else 0.0))
             self.yaw_mode = "heading"
             self.yaw_rate_target = (min(abs(rate), self.gains.yaw_slew_max) if use_rate and rate != 0.0
                                     else self.gains.yaw_slew_max)
@@ -329,8 +328,12 @@ class GuidedControl:
             desired = self.yaw_rate_target
         elif self.yaw_mode == "heading":
             err = _wrap_pi(self.yaw_goal - self._heading_target)
-            step = self.yaw_rate_target * dt
-            desired = (err / dt if abs(err) <= step else math.copysign(self.yaw_rate_target, err)) if dt > 0 else 0.0
+            if dt <= 0.0:
+                desired = 0.0
+            elif abs(err) <= self.yaw_rate_target * dt:
+                desired = err / dt
+            else:
+                desired = math.copysign(self.yaw_rate_target, err)
         else:
             desired = 0.0
         dv = g.yaw_accel_max * dt

@@ -24,8 +24,11 @@ What it does, following ArduSub (docs/ardusub.md):
 - Every refused or malformed input is counted (``counters``), shown by ``status_line()`` and
   reported by a STATUSTEXT at most every 5 s of simulated time. Nothing a peer sends can raise.
 
-Simplifications (honest ones): every mode flies like MANUAL in the horizontal plane (no heading
-or position hold); disarmed, every output is 1500 us, passthrough included.
+- GUIDED: SET_POSITION_TARGET_LOCAL_NED velocity / yaw-rate targets from any sender, flown by a
+  model of ArduSub's velocity and yaw loops with its default gains (``sim/sitl/guided.py``).
+
+Simplifications (honest ones): every other mode flies like MANUAL in the horizontal plane (no
+heading or position hold); disarmed, every output is 1500 us, passthrough included.
 """
 
 from __future__ import annotations
