@@ -29,6 +29,9 @@ gating:
   # After this many consecutive gated measurements of one kind, the next one that is gated
   # re-initialises that part of the state from the measurement (the vehicle really moved).
   max_consecutive_rejections: 5
+  # ...and only when those gated fixes span at least this long (s of vehicle time) and agree
+  # with each other: a burst of spoofed or fuzzed fixes does not move the estimate.
+  min_reinit_time: 1.0
 
 initial:
   # Covariance given to the velocity when the filter starts from a position + heading fix

@@ -190,7 +190,7 @@ def test_single_wild_heading_is_gated() -> None:
 
 
 def test_sustained_position_step_is_accepted_after_bounded_rejections() -> None:
-    config = EstimatorConfig(max_consecutive_rejections=4)
+    config = EstimatorConfig(max_consecutive_rejections=4, min_reinit_time=0.35)
     est = at_rest(config)
     t = feed_clean(est, 0.0, 20, (1.0, 2.0, 0.3))
     outcomes = []
@@ -198,8 +198,8 @@ def test_sustained_position_step_is_accepted_after_bounded_rejections() -> None:
         t += 0.1
         outcomes.append(est.add(Measurement.of(K.POSITION, t, 21.0, 2.0)))
         est.add(Measurement.of(K.HEADING, t, 0.3))
-    assert outcomes[:4] == [Outcome.GATED] * 4
-    assert outcomes[4] is Outcome.REINITIALISED
+    assert outcomes[:4] == [Outcome.GATED] * 4  # 4 in a row over 0.3 s: not yet
+    assert outcomes[4] is Outcome.REINITIALISED  # 5th, 0.4 s after the first
     assert outcomes[5:] == [Outcome.ACCEPTED] * 3
     assert np.linalg.norm(est.estimate_at(t).eta[:2] - [21.0, 2.0]) < 0.05
     assert est.valid
@@ -209,10 +209,11 @@ def test_sustained_heading_step_is_accepted_after_bounded_rejections() -> None:
     est = at_rest()
     t = feed_clean(est, 0.0, 20, (1.0, 2.0, 0.3))
     outcomes = []
-    for _ in range(10):
+    for _ in range(14):
         t += 0.1
         outcomes.append(est.add(Measurement.of(K.HEADING, t, 0.3 + np.pi / 2)))
-    n = est.config.max_consecutive_rejections
+    # as many in a row as configured AND over min_reinit_time (1 s): the 11th at 0.1 s spacing
+    n = max(est.config.max_consecutive_rejections, round(est.config.min_reinit_time / 0.1))
     assert outcomes[:n] == [Outcome.GATED] * n
     assert outcomes[n] is Outcome.REINITIALISED
     assert abs(wrap_angle(est.estimate_at(t).eta[2] - (0.3 + np.pi / 2))) < 0.01
@@ -424,3 +425,26 @@ def test_estimate_at_equals_the_numpy_reference_prediction(vehicle: str) -> None
         np.testing.assert_allclose(e.nu, nu, rtol=1e-9, atol=1e-12)
         np.testing.assert_allclose(e.nu_dot, nu_dot, rtol=1e-9, atol=1e-12)
     assert est.time == 1.0
+
+
+
+def test_a_burst_of_far_fixes_is_not_a_move() -> None:
+    """10 spoofed fixes 20 m away within 0.1 s: a count, not a time: the estimate stays."""
+    est = at_rest()
+    t = feed_clean(est, 0.0, 20, (1.0, 2.0, 0.3))
+    for k in range(10):
+        assert est.add(Measurement.of(K.POSITION, t + 0.001 * (k + 1), 21.0, 2.0)) is Outcome.GATED
+    assert np.linalg.norm(est.estimate_at(t + 0.02).eta[:2] - [1.0, 2.0]) < 0.05
+
+
+def test_fuzzed_fixes_far_away_never_agree_enough_to_move_the_estimate() -> None:
+    rng = np.random.default_rng(5)
+    est = at_rest()
+    t = feed_clean(est, 0.0, 20, (1.0, 2.0, 0.3))
+    outcomes = []
+    for _ in range(40):  # 4 s of random far fixes, one every 0.1 s
+        t += 0.1
+        x, y = rng.uniform(-100.0, 100.0, 2)
+        outcomes.append(est.add(Measurement.of(K.POSITION, t, 30.0 + abs(x), y)))
+        est.add(Measurement.of(K.HEADING, t, 0.3))
+    assert Outcome.REINITIALISED not in outcomes

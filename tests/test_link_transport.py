@@ -313,3 +313,34 @@ def test_settings_from_config_section():
         with pytest.raises(ConfigError) as err:
             LinkSettings.from_section(Section(bad, "service.yaml", "mavlink"))
         assert err.value.key == key and err.value.source == "service.yaml"
+
+
+def test_udpin_locks_to_the_first_vehicle_address_heard():
+    """Forged packets with the vehicle's sysid from another address (450 heartbeats/s used to
+    divert 99.6% of the setpoints) are dropped and counted; the setpoints keep going home."""
+    async def main():
+        service = await MavlinkEndpoint.open(LinkSettings("udpin:127.0.0.1:0", vehicle_sysid=VEHICLE))
+        port = service.local_address[1]
+        genuine: list = []
+        vehicle = await MavlinkEndpoint.open(
+            LinkSettings(f"udpout:127.0.0.1:{port}", source_system=VEHICLE, source_component=1,
+                         vehicle_sysid=255), on_message=genuine.append)
+        forger = await MavlinkEndpoint.open(
+            LinkSettings(f"udpout:127.0.0.1:{port}", source_system=VEHICLE, source_component=1,
+                         vehicle_sysid=255))
+        try:
+            assert vehicle.send(heartbeat())
+            await async_wait_until(lambda: service.counters.packets_in == 1)
+            for _ in range(200):
+                forger.send(heartbeat())
+            await async_wait_until(lambda: service.counters.foreign_source == 200)
+            assert service.counters.packets_in == 1
+            assert service.peer == vehicle.local_address
+            for _ in range(10):
+                assert service.send(heartbeat())
+            await async_wait_until(lambda: len(genuine) == 10)
+        finally:
+            service.close()
+            vehicle.close()
+            forger.close()
+    run(main())

@@ -74,7 +74,7 @@ from numpy.typing import ArrayLike, NDArray
 from autopilot.config import ConfigError, Section, config_file, load_yaml
 from autopilot.estimation.dynamic_ekf import DynamicEKF
 from autopilot.estimation.float_kalman import Rows, Vector, all_finite, diagonal_rows, healthy_covariance
-from autopilot.estimation.gating import RejectionStreaks, squared_distance
+from autopilot.estimation.gating import RejectionStreaks, consistent, squared_distance
 from autopilot.estimation.kinematic_kf import KINEMATIC_KINDS, KinematicKF, pose_step_floats
 from autopilot.estimation.measurements import Measurement, MeasurementKind
 from autopilot.state import Estimate
@@ -111,6 +111,7 @@ class EstimatorConfig:
     gate_body_velocity: float = 18.42
     gate_yaw_rate: float = 15.13
     max_consecutive_rejections: int = 5
+    min_reinit_time: float = 1.0
     initial_velocity_variance: tuple[float, ...] = (1.0, 1.0, 0.25)
     max_step: float = 0.05
     max_gap: float = 5.0
@@ -157,6 +158,7 @@ def estimator_config_from_mapping(mapping: Mapping[str, Any] | None,
         ("position", d.gate_position), ("heading", d.gate_heading),
         ("body_velocity", d.gate_body_velocity), ("yaw_rate", d.gate_yaw_rate))]
     max_rej = g.take_int("max_consecutive_rejections", d.max_consecutive_rejections, min=1)
+    min_reinit = g.take_float("min_reinit_time", d.min_reinit_time, min=0.0, max=60.0)
     g.done()
     ini = root.take_section("initial")
     vel0 = ini.take_vector("velocity_variance", d.initial_velocity_variance, length=3, positive=True)
@@ -172,6 +174,7 @@ def estimator_config_from_mapping(mapping: Mapping[str, Any] | None,
         position_variance=pos_var, heading_variance=head_var, body_velocity_variance=dvl_var,
         yaw_rate_variance=rate_var, gate_position=gates[0], gate_heading=gates[1],
         gate_body_velocity=gates[2], gate_yaw_rate=gates[3], max_consecutive_rejections=max_rej,
+        min_reinit_time=min_reinit,
         initial_velocity_variance=vel0, max_step=max_step, max_gap=max_gap,
         velocity_error_correlation_time=tau_c, source=source,
     )
@@ -538,17 +541,21 @@ class StateEstimator:
         if d2 <= settings.gate:
             filt.update_floats(kind, y, S, R)
             outcome = Outcome.ACCEPTED
-        elif self._streaks.of(kind) >= self.config.max_consecutive_rejections:
-            log.warning("estimator: %s gated %d times in a row (d2=%.1f): re-initialised from it",
-                        kind.value, self._streaks.of(kind) + 1, d2)
+        elif (self._streaks.of(kind) >= self.config.max_consecutive_rejections
+              and self._streaks.span(kind, t) >= self.config.min_reinit_time
+              and self._consistent_with_streak(kind, t, z, R)):
+            log.warning("estimator: %s gated %d times in a row over %.2f s (d2=%.1f): re-initialised "
+                        "from it", kind.value, self._streaks.of(kind) + 1, self._streaks.span(kind, t), d2)
             filt.reinitialise_floats(kind, z, R)
             outcome = Outcome.REINITIALISED
         else:
             log.debug("estimator: %s at t=%.3f gated (d2=%.1f)", kind.value, t, d2)
             outcome = Outcome.GATED
         rejected = outcome is Outcome.GATED
-        if rejected or self._streaks.of(kind):  # (a streak of 0 stays 0)
-            self._streaks = self._streaks.after(kind, rejected)
+        if rejected and self._streaks.of(kind) and not self._consistent_with_streak(kind, t, z, R):
+            self._streaks = self._streaks.restart(kind, t, z)  # a fix that tells of another state
+        elif rejected or self._streaks.of(kind):  # (a streak of 0 stays 0)
+            self._streaks = self._streaks.after(kind, rejected, t, z)
         if not rejected:
             self._last_update_t = t
             if filt is self._kin:
@@ -556,6 +563,14 @@ class StateEstimator:
             else:
                 self._check_dynamic_health()
         return outcome
+
+    def _consistent_with_streak(self, kind: MeasurementKind, t: float, z: Vector, R: Rows) -> bool:
+        """``z`` tells of the same state as the streak's last gated fix (gating.consistent)."""
+        last = self._streaks.last.get(kind)
+        if last is None:
+            return True
+        t0, z0 = last
+        return consistent(kind, z, z0, t - t0, [R[i][i] for i in range(len(z))])
 
     def _input_floats_at(self, t: float) -> Vector:
         """The input in force at ``t``: the last one scheduled at or before it (else the first)."""

@@ -27,8 +27,10 @@ Without signing, the source sysid is only a claim: anyone who can reach the port
 be the vehicle (and, for udpin, become the address we answer). Configure signing where that
 matters.
 
-Endpoint URLs: ``udpin:HOST:PORT`` binds HOST:PORT and answers the address that the vehicle's
-last accepted packet came from (mavutil's ``udpin``); ``udpout:HOST:PORT`` sends to HOST:PORT from
+Endpoint URLs: ``udpin:HOST:PORT`` binds HOST:PORT and answers the address the vehicle spoke
+from (mavutil's ``udpin``), locked to the first one heard: on an unsigned link a packet that
+claims the vehicle's sysid from another address is dropped and counted (``foreign_source``),
+so forged heartbeats cannot divert the setpoints; ``udpout:HOST:PORT`` sends to HOST:PORT from
 an ephemeral local port and receives the replies there (mavutil's ``udpout``).
 
 Thread rule: everything runs on the event loop thread; from another thread use
@@ -40,6 +42,7 @@ from __future__ import annotations
 import asyncio
 import collections
 import logging
+import math
 import socket
 import time
 from collections.abc import Callable, Collection
@@ -224,6 +227,7 @@ class LinkCounters:
     unsigned: int = 0
     bad_signature: int = 0
     wrong_sysid: int = 0
+    foreign_source: int = 0  # udpin: a packet from another address than the locked vehicle's
     queue_dropped: int = 0
     callback_errors: int = 0
     packets_out: int = 0
@@ -258,6 +262,7 @@ class MavlinkEndpoint(asyncio.DatagramProtocol):
         if settings.signing_key is not None:
             self._setup_signing(settings)
         self._transport: asyncio.DatagramTransport | None = None
+        self._peer_heard = -math.inf
         self._loop: asyncio.AbstractEventLoop | None = None
         self._queue: collections.deque[MAVLinkMessage] = collections.deque()
         self._queue_event = asyncio.Event()
@@ -354,6 +359,18 @@ class MavlinkEndpoint(asyncio.DatagramProtocol):
         for msg in messages:
             self._accept(msg, addr)
 
+    RELOCK_AFTER_S = 10.0
+    """udpin, unsigned: after this long without a packet from the locked vehicle address, the
+    next vehicle packet from any address may take the lock (a vehicle restarted elsewhere)."""
+
+    def _source_allowed(self, addr: tuple[str, int]) -> bool:
+        """udpin: the first vehicle address heard is locked; another one is refused unless the
+        link is signed (its packets then prove who sent them) or the locked one has been silent
+        for :attr:`RELOCK_AFTER_S`."""
+        if self._peer is None or addr == self._peer or self.settings.signing_key is not None:
+            return True
+        return time.monotonic() - self._peer_heard > self.RELOCK_AFTER_S
+
     def _foreign_single_packet(self, data: bytes) -> bool:
         """True when ``data`` is exactly one packet whose header names another system.
 
@@ -389,6 +406,12 @@ class MavlinkEndpoint(asyncio.DatagramProtocol):
             self._warn("sysid", "dropping MAVLink from sysid %d (vehicle is %d; %d dropped so far)",
                        sysid, self.vehicle_sysid, c.wrong_sysid)
             return
+        if self.address.mode == "udpin" and not self._source_allowed(addr):
+            c.foreign_source += 1
+            self._warn("source", "dropping MAVLink from %s:%d: locked to the vehicle at %s:%d "
+                       "(unsigned link; %d dropped so far)", *addr, *(self._peer or ("?", 0)),
+                       c.foreign_source)
+            return
         c.packets_in += 1
         if self.recorder is not None or self.packet_taps:
             raw_in = bytes(msg.get_msgbuf())
@@ -400,6 +423,7 @@ class MavlinkEndpoint(asyncio.DatagramProtocol):
         c.per_type[name] = c.per_type.get(name, 0) + 1
         if self.address.mode == "udpin":
             self._peer = addr
+            self._peer_heard = time.monotonic()
         if len(self._queue) >= self.settings.queue_size:
             self._queue.popleft()
             c.queue_dropped += 1

@@ -64,6 +64,11 @@ telemetry:
   # session still opens and retries.
   connect: [tcp/127.0.0.1:7447]
   encoding: json
+  # Operator commands stay off until operators are named and can log in (docs/telemetry.md,
+  # docs/blueos.md): put a usrpwd dictionary file in /data and name the operators here.
+  operators: []
+  command_rate: 5.0
+  command_burst: 10
 
 recording:
   directory: /data/runs           # BlueOS: /usr/blueos/extensions/uuv-autopilot/runs on the vehicle
