@@ -5,7 +5,7 @@ VENV   ?= .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: demo test check lint bench clean
+.PHONY: demo test check reliability bench clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -31,6 +31,12 @@ check: $(STAMP)
 	$(BIN)/ruff check autopilot sim tests
 	$(BIN)/mypy
 	$(BIN)/python -m pytest -q $(CHECK_PYTEST); rc=$$?; \
+	if [ $$rc -eq 5 ]; then echo 'pytest collected no tests' >&2; exit 1; fi; exit $$rc
+
+# The reliability suite alone: spoofed stamps and fixes, forged sources, floods, fuzz, failing
+# disks, flooded logs (tests marked `reliability`; `make test` runs them too).
+reliability: $(STAMP)
+	$(BIN)/python -m pytest -q -m reliability; rc=$$?; \
 	if [ $$rc -eq 5 ]; then echo 'pytest collected no tests' >&2; exit 1; fi; exit $$rc
 
 bench: $(STAMP)

@@ -428,6 +428,7 @@ def test_estimate_at_equals_the_numpy_reference_prediction(vehicle: str) -> None
 
 
 
+@pytest.mark.reliability
 def test_a_burst_of_far_fixes_is_not_a_move() -> None:
     """10 spoofed fixes 20 m away within 0.1 s: a count, not a time: the estimate stays."""
     est = at_rest()
@@ -437,6 +438,7 @@ def test_a_burst_of_far_fixes_is_not_a_move() -> None:
     assert np.linalg.norm(est.estimate_at(t + 0.02).eta[:2] - [1.0, 2.0]) < 0.05
 
 
+@pytest.mark.reliability
 def test_fuzzed_fixes_far_away_never_agree_enough_to_move_the_estimate() -> None:
     rng = np.random.default_rng(5)
     est = at_rest()

@@ -315,6 +315,7 @@ def test_settings_from_config_section():
         assert err.value.key == key and err.value.source == "service.yaml"
 
 
+@pytest.mark.reliability
 def test_udpin_locks_to_the_first_vehicle_address_heard():
     """Forged packets with the vehicle's sysid from another address (450 heartbeats/s used to
     divert 99.6% of the setpoints) are dropped and counted; the setpoints keep going home."""

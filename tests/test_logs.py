@@ -9,6 +9,8 @@ import pytest
 
 from autopilot.logs import RateLimitFilter
 
+pytestmark = pytest.mark.reliability
+
 
 class Clock:
     def __init__(self) -> None:

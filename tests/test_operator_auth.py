@@ -38,6 +38,8 @@ from autopilot.telemetry.publisher import TelemetryPublisher, TelemetrySettings
 from autopilot.telemetry.schema import EventSample, StatusSample, encode_command
 from autopilot.telemetry.view import TelemetrySubscriber, send_command
 
+pytestmark = pytest.mark.reliability
+
 
 def _events(sub: Any, seconds: float) -> list[EventSample]:
     out, end = [], time.monotonic() + seconds

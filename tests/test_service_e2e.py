@@ -312,6 +312,7 @@ def _flood_datagrams(n: int, seed: int = 6) -> list[bytes]:
     return out
 
 
+@pytest.mark.reliability
 def test_garbage_flood_keeps_loop_rate_and_valid_outputs(tmp_path: Path, sitl_process,
                                                          service_process) -> None:
     # udpin: the service binds a port that anyone can reach (in udpout mode its socket is
@@ -379,6 +380,7 @@ def _sitl_counter(text: str, name: str) -> int:
     return int(found[-1])
 
 
+@pytest.mark.reliability
 def test_signed_link_unsigned_injector_cannot_move_vehicle(tmp_path: Path, sitl_process,
                                                            service_process) -> None:
     truth, record = tmp_path / "truth.csv", tmp_path / "rec"

@@ -38,6 +38,9 @@ NAN_BUILDERS = (
 )
 
 
+pytestmark = pytest.mark.reliability
+
+
 def valid_packets(sysid: int = 255) -> list[bytes]:
     client = Client(sysid)
     out = []

@@ -88,6 +88,7 @@ def flying_clock() -> VehicleClock:
     return clock
 
 
+@pytest.mark.reliability
 def test_one_stamp_an_hour_ahead_is_rejected_and_counted() -> None:
     clock = flying_clock()
     assert clock.observe(3.0, 100.0 + 3600.0) is ClockVerdict.FUTURE
@@ -96,6 +97,7 @@ def test_one_stamp_an_hour_ahead_is_rejected_and_counted() -> None:
     assert clock.reboots == 0 and clock.resets == 0
 
 
+@pytest.mark.reliability
 def test_stamps_two_seconds_ahead_every_1_5_s_move_nothing() -> None:
     clock = flying_clock()
     for k in range(300, 1800):  # 15 s, with a spoof 1.9 s ahead every 1.5 s
@@ -106,6 +108,7 @@ def test_stamps_two_seconds_ahead_every_1_5_s_move_nothing() -> None:
     assert clock.rejected_future == 10 and clock.reboots == 0 and clock.resets == 0
 
 
+@pytest.mark.reliability
 def test_a_spoofed_stamp_near_zero_is_refuted_by_the_running_clock() -> None:
     clock = flying_clock()
     assert clock.observe(3.0, 0.2) is ClockVerdict.CANDIDATE  # looks like a restart...
@@ -113,6 +116,7 @@ def test_a_spoofed_stamp_near_zero_is_refuted_by_the_running_clock() -> None:
     assert clock.reboots_refuted == 1 and clock.reboots == 0
 
 
+@pytest.mark.reliability
 def test_random_stamps_from_fuzz_never_make_a_reboot() -> None:
     rng = np.random.default_rng(11)
     clock = flying_clock()

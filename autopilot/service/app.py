@@ -278,7 +278,14 @@ class CompanionService:
     async def run(self, duration: float | None = None) -> int:
         """Run until ``stop()`` (or ``duration`` s of local time). Returns the exit code."""
         self._loop = asyncio.get_running_loop()
-        self.reporter.open(self.run_dir)
+        self.reporter.post = self._loop.call_soon_threadsafe
+        self.reporter.now = lambda: self._vehicle_time(time.monotonic())
+        try:
+            self.reporter.open(self.run_dir)
+        except OSError as exc:
+            log.error("cannot record in %s: %s", self.run_dir, exc.strerror or exc)
+            self.reporter.close()
+            return 1
         try:
             await self.session.open(self.reporter.tlog)
         except OSError as exc:

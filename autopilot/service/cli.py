@@ -105,6 +105,11 @@ def run(args: argparse.Namespace) -> int:
     run_dir = None
     if config.recording_dir:
         run_dir = Path(config.recording_dir) / time.strftime("%Y%m%d-%H%M%S")
+        try:  # an unwritable folder is a one-line error before anything starts
+            run_dir.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            print(f"run: cannot record in {config.recording_dir}: {exc.strerror or exc}", file=sys.stderr)
+            return 1
     service = CompanionService(config, run_dir)
     # The telemetry, Zenoh and recorder threads share the GIL with the control loop: with the
     # default 5 ms switch interval a busy worker thread delays every cycle by milliseconds
@@ -119,6 +124,6 @@ def run(args: argparse.Namespace) -> int:
         return await service.run(duration=args.duration)
 
     code = asyncio.run(main())
-    if run_dir is not None:
+    if run_dir is not None and code == 0:
         log.info("recordings in %s", run_dir)
     return code

@@ -1,54 +1,48 @@
 """The per-cycle controller log: one CSV row per control cycle, written off the loop.
 
-``write(row)`` only appends to a buffer; a writer thread formats and writes it and flushes every
-``flush_interval`` s (default 0.5 s), so a crash loses at most that much and the loop never waits
-on the disk. Columns are given at creation; values are floats (SI units, frames as named in the
-column names: ``x,y,psi`` NED; ``u,v,r`` body FRD; ``tau_*`` N / N m).
+``write(row)`` only queues (bounded); a writer thread formats, writes and flushes every
+``flush_interval`` s (default 0.5 s), so a crash loses at most that much, the loop never waits on
+the disk, and a disk that fails or stalls turns this recorder off without touching the flight
+(:class:`autopilot.recorder.BackgroundRecorder`). Columns are given at creation; values
+are floats (SI units, frames as named in the column names: ``x,y,psi`` NED; ``u,v,r`` body FRD;
+``tau_*`` N / N m).
 """
 
 from __future__ import annotations
 
 import os
-import threading
 from collections.abc import Sequence
+from typing import IO, Any
+
+from autopilot.recorder import BackgroundRecorder, FailureCallback
 
 
-class CycleLog:
+class CycleLog(BackgroundRecorder):
+    """``cycles.csv``: a header of ``columns``, then one row of floats per :meth:`write`."""
+
     def __init__(self, path: str | os.PathLike[str], columns: Sequence[str],
-                 flush_interval: float = 0.5) -> None:
+                 flush_interval: float = 0.5, max_pending: int = 20_000,
+                 on_failure: FailureCallback | None = None) -> None:
         self.columns = tuple(columns)
-        self._fh = open(path, "w", buffering=1 << 16)  # noqa: SIM115 - closed in close()
-        self._fh.write(",".join(self.columns) + "\n")
-        self._pending: list[Sequence[float]] = []
-        self._lock = threading.Lock()
-        self._stop = threading.Event()
-        self._interval = flush_interval
-        self.rows = 0
-        self._thread = threading.Thread(target=self._run, name="cycle-log", daemon=True)
-        self._thread.start()
+        super().__init__(os.fspath(path), flush_interval=flush_interval, max_pending=max_pending,
+                         on_failure=on_failure, name="cycle log")
+
+    @property
+    def rows(self) -> int:
+        """Rows written to the file so far."""
+        return self.records
 
     def write(self, row: Sequence[float]) -> None:
+        """Queue one row (as many values as columns: a programming error otherwise)."""
         if len(row) != len(self.columns):
             raise ValueError(f"cycle log row has {len(row)} values for {len(self.columns)} columns")
-        with self._lock:
-            self._pending.append(row)
+        self.put(row)
 
-    def _drain(self) -> None:
-        with self._lock:
-            rows, self._pending = self._pending, []
-        if rows:
-            self._fh.write("".join(",".join(f"{v:.9g}" for v in r) + "\n" for r in rows))
-            self.rows += len(rows)
-        self._fh.flush()
+    def _open(self) -> IO[Any]:
+        return open(self.path, "w", buffering=1 << 16)
 
-    def _run(self) -> None:
-        while not self._stop.wait(self._interval):
-            self._drain()
+    def _header(self) -> str:
+        return ",".join(self.columns) + "\n"
 
-    def close(self) -> None:
-        if self._stop.is_set():
-            return
-        self._stop.set()
-        self._thread.join(timeout=2.0)
-        self._drain()
-        self._fh.close()
+    def _encode(self, records: list[Any]) -> str:
+        return "".join(",".join(f"{v:.9g}" for v in r) + "\n" for r in records)

@@ -12,6 +12,7 @@
 from __future__ import annotations
 
 import logging
+import time
 from collections.abc import Callable
 from pathlib import Path
 
@@ -57,6 +58,10 @@ class Reporter:
         self.tlog: TlogWriter | None = None
         self.cycle_log: CycleLog | None = None
         self.channels: ChannelTap | None = None
+        self.post: Callable[[Callable[[], None]], object] | None = None
+        """Run a callable on the event loop from another thread (set by the service)."""
+        self.now: Callable[[], float] = lambda: 0.0
+        """The vehicle time (s) for events raised off the loop (set by the service)."""
         self._seq = 0
         self._status_seq = 0
         self._event_seq = 0
@@ -66,9 +71,10 @@ class Reporter:
         if run_dir is not None:
             run_dir.mkdir(parents=True, exist_ok=True)
             if self.config.record_tlog:
-                self.tlog = TlogWriter(run_dir / "service.tlog")
+                self.tlog = TlogWriter(run_dir / "service.tlog", on_failure=self._recorder_failed)
             if self.config.record_cycles:
-                self.cycle_log = CycleLog(run_dir / "cycles.csv", CYCLE_COLUMNS)
+                self.cycle_log = CycleLog(run_dir / "cycles.csv", CYCLE_COLUMNS,
+                                          on_failure=self._recorder_failed)
         mcap_path = run_dir / "flight.mcap" if run_dir is not None and self.config.record_mcap else None
         if mcap_path is not None or self.config.foxglove is not None:
             self.channels = ChannelTap(mcap_path, self.config.foxglove)
@@ -81,12 +87,24 @@ class Reporter:
         if endpoint is not None and self.channels is not None:
             endpoint.packet_taps.append(self.channels.write)
 
-    def close(self) -> None:
-        """Flush and close the recorders and the telemetry session."""
-        if self.tlog is not None:
-            self.tlog.close()
-        if self.cycle_log is not None:
-            self.cycle_log.close()
+    def _recorder_failed(self, reason: str) -> None:
+        """A recorder turned itself off (its writer thread): say so on the event loop."""
+        def report() -> None:
+            self.statustext(f"UUV-AP recording off: {reason.split(':', 1)[0]}"[:50],
+                            mavlink2.MAV_SEVERITY_WARNING)
+            self.event(self.now(), "recording", "off", reason)
+        if self.post is not None:
+            self.post(report)
+
+    def close(self, timeout: float = 1.8) -> None:
+        """Flush and close the recorders and the telemetry session; the recorders together get
+        ``timeout`` s (a stalled disk does not hold up shutdown)."""
+        recorders = [r for r in (self.tlog, self.cycle_log) if r is not None]
+        for r in recorders:
+            r.stop()
+        deadline = time.monotonic() + timeout
+        for r in recorders:
+            r.close(deadline - time.monotonic())
         if self.channels is not None:
             self.channels.close()
         if self.telemetry is not None:
