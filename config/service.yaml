@@ -50,6 +50,7 @@ safety:
 
 telemetry:
   enabled: true
+  required: true                  # Zenoh cannot start (port in use, bad TLS file): stop (true) or fly on without it, saying so (false)
   prefix: uuv/bluerov2
   mode: peer
   listen: [tcp/127.0.0.1:7447]

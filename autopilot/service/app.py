@@ -27,6 +27,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from autopilot.core.autopilot import Autopilot, Health, StepResult
 from autopilot.core.modes import Mode
@@ -71,6 +72,7 @@ class CompanionService:
         self._loop: asyncio.AbstractEventLoop | None = None
         self._stop = asyncio.Event()
         self.last_result: StepResult | None = None
+        self._telemetry_warning: str | None = None
         self.gcs: GcsLink | None = build_gcs_link(self)
         self.announcer = CommandAnnouncer(self.session.statustext)  # <= 1 STATUSTEXT/s on commands
         self.security = SecurityNotices(config, self.session.statustext)
@@ -255,6 +257,9 @@ class CompanionService:
             if now - last_status >= 1.0:
                 last_status = now
                 self.security.tick(self.session.vehicle is not None)
+                if self._telemetry_warning is not None and self.session.vehicle is not None:
+                    self.session.statustext(self._telemetry_warning, mavlink2.MAV_SEVERITY_WARNING)
+                    self._telemetry_warning = None
                 sample = self.status(self._vehicle_time(now))
                 self.reporter.status(sample)
                 log.debug("status %s", sample)
@@ -286,6 +291,19 @@ class CompanionService:
             log.error("cannot record in %s: %s", self.run_dir, exc.strerror or exc)
             self.reporter.close()
             return 1
+        telemetry = self.reporter.telemetry
+        if telemetry is not None:
+            await self._loop.run_in_executor(None, telemetry.wait_open, 10.0)
+            if telemetry.failed:
+                if telemetry.settings.required:
+                    log.error("telemetry: %s; stopping (telemetry.required is true; set it false to fly "
+                              "without telemetry and operator commands)", telemetry.error)
+                    self.reporter.close()
+                    return 1
+                log.warning("telemetry OFF: %s; flying without telemetry and operator commands "
+                            "(telemetry.required is false)", telemetry.error)
+                self.session.counters["telemetry_off"] = 1
+                self._telemetry_warning = f"UUV-AP telemetry off: {telemetry.error}"[:50]
         try:
             await self.session.open(self.reporter.tlog)
         except OSError as exc:

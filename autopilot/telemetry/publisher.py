@@ -68,6 +68,10 @@ class TelemetrySettings:
     queue_size: int = 256
     passthrough: Mapping[str, Any] = field(default_factory=dict)
     command_access: CommandAccess = field(default_factory=CommandAccess)
+    required: bool = True
+    """``telemetry.required``: if Zenoh cannot start (port in use, a missing TLS file), the
+    service stops with an error (True) or flies on without telemetry and operator channel, saying
+    so in its log, on STATUSTEXT and in its status (False)."""
     """Who may put on ``<prefix>/command`` (``autopilot.telemetry.access``); by default nobody:
     the command key is not served."""
 
@@ -92,6 +96,7 @@ class TelemetrySettings:
             return tuple(values)
 
         enabled = section.take_bool("enabled", True)
+        required = section.take_bool("required", True)
         prefix = section.take_str("prefix", DEFAULT_PREFIX)
         try:
             TelemetryKeys(prefix)
@@ -121,7 +126,7 @@ class TelemetrySettings:
             passthrough.update(extra)
         section.done()
         return TelemetrySettings(enabled, prefix, mode, listen, connect, encoding, queue_size, passthrough,
-                                 access)
+                                 access, required=required)
 
 
 def zenoh_config(settings: TelemetrySettings) -> Any:

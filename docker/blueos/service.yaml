@@ -55,6 +55,7 @@ safety:
 
 telemetry:
   enabled: true
+  required: false                 # BlueOS: fly on without Zenoh rather than not at all (said in the status)
   prefix: uuv/bluerov2
   mode: peer
   # BlueOS: on the tether at the vehicle's address (topside: `uuv-autopilot telemetry --connect
