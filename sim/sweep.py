@@ -255,7 +255,9 @@ def _check_point(spec: SweepSpec, point: SweepPoint) -> None:
     try:
         config.validate()
     except MonteCarloError as exc:
-        key = next((k for flag, k in flags.items() if flag in str(exc)), "<root>")
+        text = str(exc)
+        key = next((k for flag, k in flags.items()
+                    if text.startswith(flag + " ") or (not flag.startswith("--") and flag in text)), "<root>")
         raise ConfigError(spec.source, key, str(exc)) from exc
     if not point.gains:
         return
@@ -456,7 +458,7 @@ def write_sweep_plot(result: SweepResult, out_dir: str | Path) -> Path:
                 if key != "seed" and len(spec.seeds) > 1:
                     others.append(f"seed={point.seed}")
                 if len(spec.noise_seeds) > 1:
-                    others.append(f"noise={point.noise_seed}")
+                    others.append("noiseless" if point.noise_seed is None else f"noise={point.noise_seed}")
                 for law in spec.laws:
                     m = mc.metrics[f"{path}/{law}"]
                     rmse = np.maximum(m.pos_rmse_after_settle, 1e-9)

@@ -16,14 +16,15 @@ from typing import Any
 import numpy as np
 import pytest
 
-pytest.importorskip("distributed", reason="dask.distributed is not installed: pip install 'uuv-autopilot[dask]'")
+pytest.importorskip("distributed",
+                    reason="dask.distributed is not installed: pip install 'uuv-autopilot[dask]'")
 
-from distributed import LocalCluster  # noqa: E402
+from distributed import LocalCluster
 
-from sim import montecarlo_cli, sweep_cli  # noqa: E402
-from sim.distributed import DistributedError, connect  # noqa: E402
-from sim.metrics import METRIC_NAMES  # noqa: E402
-from sim.montecarlo import MonteCarloConfig, run_montecarlo  # noqa: E402
+from sim import montecarlo_cli, sweep_cli
+from sim.distributed import DistributedError, connect
+from sim.metrics import METRIC_NAMES
+from sim.montecarlo import MonteCarloConfig, run_montecarlo
 
 pytestmark = [pytest.mark.integration, pytest.mark.timeout(120)]
 
