@@ -651,7 +651,8 @@ def format_markdown(result: MonteCarloResult, wall_time_s: float | None = None) 
     claims = "\n".join(c.line() for c in population_claims(result))
     return (f"{chr(10).join(lines)}\n\n"
             f"{cfg.vehicles} starts per path (disc of {cfg.radius:g} m around the path's start, heading "
-            f"uniform, at rest), {len(result.metrics)} batches, {cfg.duration:g} s at dt {cfg.dt:g} s on "
+            f"uniform, at rest), {len(result.metrics)} runs of {cfg.vehicles} in tasks of {cfg.batch_size}, "
+            f"{cfg.duration:g} s at dt {cfg.dt:g} s on "
             f"{cfg.vehicle}, settle {cfg.settle:g} s, seed {cfg.seed}{timing}\n\n"
             f"## Claims over the population\n{claims}")
 
