@@ -60,6 +60,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--bound", type=float, default=0.5,
                         help="pass if the position RMSE after the transient is below this, m")
     parser.add_argument("--out", default="out/demo", help="plots, logs and report go here")
+    parser.add_argument("--mcap", action="store_true",
+                        help="also record each flight as MCAP (flight_<path>.mcap in --out, for Foxglove). "
+                             "Off by default: at --speed 5 the service then encodes 5x the channels a real "
+                             "vehicle's flight does, and the loop misses more deadlines")
 
 
 def _read_csv(path: Path) -> dict[str, np.ndarray]:
@@ -112,7 +116,8 @@ def fly(path: str, args: argparse.Namespace, out: Path) -> PathResult:
         service = start_service(
             ["--vehicle-address", f"127.0.0.1:{port}", "--vehicle", args.vehicle,
              "--controller", args.controller, "--mission", PATHS[path],
-             "--zenoh-listen", f"tcp/127.0.0.1:{zport}", "--record", str(run_dir / "rec")],
+             "--zenoh-listen", f"tcp/127.0.0.1:{zport}", "--record", str(run_dir / "rec"),
+             *([] if args.mcap else ["--no-mcap"])],
             log_path=run_dir / "service.log")
         deadline = time.monotonic() + 20.0
         while sub is None and time.monotonic() < deadline:
@@ -131,7 +136,8 @@ def fly(path: str, args: argparse.Namespace, out: Path) -> PathResult:
         if service is not None:
             service.stop()
         sitl.stop()
-    copy_mcap(run_dir / "rec", out / f"flight_{path}.mcap")
+    if args.mcap:
+        copy_mcap(run_dir / "rec", out / f"flight_{path}.mcap")
     return analyse(path, args, run_dir, truth_path, states, statuses)
 
 

@@ -73,7 +73,8 @@ class _Cycle:
     def __init__(self) -> None:
         cfg = load_service_config(overrides={"recording.directory": "", "telemetry.enabled": False})
         self.core = build_autopilot(cfg)
-        self.core.observe_vehicle(armed=True)
+        self.core.start_requests()  # the vehicle does what the service asks at start
+        self.core.observe_vehicle(armed=True, mode=int(cfg.output.mode))
         self.tx = mavlink2.MAVLink(None, srcSystem=255, srcComponent=191)
         self.vehicle = mavlink2.MAVLink(None, srcSystem=1, srcComponent=1)
         self.rx = mavlink2.MAVLink(None)
