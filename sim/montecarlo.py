@@ -739,3 +739,31 @@ def start_rows(result: MonteCarloResult) -> list[dict[str, object]]:
             row["converged"] = int(converged[i])
             rows.append(row)
     return rows
+
+
+def fly_tasks(scheduler: str | None, tasks: Sequence[BatchTask], describe: str, quiet: bool = False
+              ) -> tuple[list[PopulationMetrics], float]:
+    """Fly ``tasks`` in this process or on the Dask scheduler at ``scheduler`` (``sim.distributed``),
+    with a progress bar on stderr labelled ``describe`` (unless ``quiet``); the results in task
+    order and the wall time (s). Raises DistributedError when the cluster cannot be used."""
+    import io
+    import sys
+    import time
+
+    from sim.distributed import runner_for
+    from sim.study import ProgressBar
+
+    runner, cluster = runner_for(scheduler)
+    try:
+        where = f" on {cluster.workers} workers at {cluster.address}" if cluster is not None else ""
+        bar = ProgressBar(sum(t.work for t in tasks), io.StringIO() if quiet else sys.stderr,
+                          label=f"{describe}{where}")
+        t0 = time.perf_counter()
+        try:
+            parts = runner.run(fly_batch, list(tasks), [t.work for t in tasks], bar.report)
+        finally:
+            bar.finish()
+        return parts, time.perf_counter() - t0
+    finally:
+        if cluster is not None:
+            cluster.close()

@@ -25,17 +25,15 @@ from __future__ import annotations
 
 import argparse
 import csv
-import io
 import json
 import sys
-import time
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 import numpy as np
 
 from autopilot.config import ConfigError
-from sim.distributed import DistributedError, runner_for
+from sim.distributed import DistributedError
 from sim.metrics import DEFAULT_SETTLE_S
 from sim.montecarlo import (
     DEFAULT_RADIUS_M,
@@ -44,14 +42,14 @@ from sim.montecarlo import (
     MonteCarloConfig,
     MonteCarloError,
     MonteCarloResult,
-    fly_batch,
+    fly_tasks,
     format_markdown,
     metric_columns,
     plan_montecarlo,
     result_as_json,
     start_rows,
 )
-from sim.study import LAWS, ProgressBar
+from sim.study import LAWS
 
 PLOT_NAME = "montecarlo_distributions.png"
 _COLOURS = {"CB+SMC": "tab:green", "BB+SMC": "tab:cyan", "BB+SAT": "tab:blue", "BB+BSMC": "tab:red",
@@ -100,26 +98,15 @@ def run(args: argparse.Namespace) -> int:
                               dt=args.dt, settle=args.settle, seed=args.seed, paths=tuple(args.paths),
                               laws=tuple(law.upper() for law in args.laws), vehicle=args.vehicle,
                               gains=args.gains, batch=args.batch, noise_seed=args.noise_seed)
-    cluster = None
     try:
         plan = plan_montecarlo(config)
-        runner, cluster = runner_for(args.scheduler)
-        where = f" on {cluster.workers} workers at {cluster.address}" if cluster is not None else ""
-        bar = ProgressBar(plan.work, io.StringIO() if args.no_progress else sys.stderr,
-                          label=f"{len(plan.tasks)} tasks of <= {plan.config.batch_size} vehicles{where}")
-        t0 = time.perf_counter()
-        try:
-            parts = runner.run(fly_batch, plan.tasks, [t.work for t in plan.tasks], bar.report)
-        finally:
-            bar.finish()
+        parts, wall = fly_tasks(args.scheduler, plan.tasks,
+                                f"{len(plan.tasks)} tasks of <= {plan.config.batch_size} vehicles",
+                                quiet=args.no_progress)
         result = plan.assemble(parts)
-        wall = time.perf_counter() - t0
     except (MonteCarloError, ConfigError, DistributedError) as exc:
         print(f"montecarlo: {exc}", file=sys.stderr)
         return 2
-    finally:
-        if cluster is not None:
-            cluster.close()
     print(format_markdown(result, wall))
     try:
         if args.json:

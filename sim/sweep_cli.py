@@ -15,16 +15,13 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import io
 import sys
-import time
 from pathlib import Path
 
 from autopilot.config import ConfigError
-from sim.distributed import DistributedError, runner_for
-from sim.montecarlo import MonteCarloError, fly_batch
+from sim.distributed import DistributedError
+from sim.montecarlo import MonteCarloError, fly_tasks
 from sim.montecarlo_cli import write_table
-from sim.study import ProgressBar
 from sim.sweep import (
     PLOT_NAME,
     claim_columns,
@@ -54,7 +51,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    cluster = None
     try:
         spec = load_sweep(args.grid)
         if args.batch is not None:
@@ -62,24 +58,12 @@ def run(args: argparse.Namespace) -> int:
                 raise MonteCarloError(f"--batch must be a whole number >= 1, got {args.batch}")
             spec = dataclasses.replace(spec, batch=args.batch)
         plan = plan_sweep(spec)
-        runner, cluster = runner_for(args.scheduler)
-        tasks = plan.tasks
-        where = f" on {cluster.workers} workers at {cluster.address}" if cluster is not None else ""
-        bar = ProgressBar(plan.work, io.StringIO() if args.no_progress else sys.stderr,
-                          label=f"{len(plan.points)} points, {len(tasks)} tasks{where}")
-        t0 = time.perf_counter()
-        try:
-            parts = runner.run(fly_batch, tasks, [t.work for t in tasks], bar.report)
-        finally:
-            bar.finish()
+        parts, wall = fly_tasks(args.scheduler, plan.tasks,
+                                f"{len(plan.points)} points, {len(plan.tasks)} tasks", quiet=args.no_progress)
         result = plan.assemble(parts)
-        wall = time.perf_counter() - t0
     except (MonteCarloError, ConfigError, DistributedError) as exc:
         print(f"sweep: {exc}", file=sys.stderr)
         return 2
-    finally:
-        if cluster is not None:
-            cluster.close()
     print(format_markdown(result, wall))
     if args.out:
         try:
