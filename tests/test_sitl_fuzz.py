@@ -149,3 +149,25 @@ def test_udp_fuzzing_leaves_the_process_running_and_answering(sitl_process, udp_
     assert proc.stop() == 0
     lines = [ln for ln in proc.stderr_text().splitlines() if " bad=" in ln]
     assert lines and int(lines[-1].split(" bad=")[1].split()[0]) > 1000
+
+
+@pytest.mark.integration
+def test_strangers_cannot_push_the_peers_out(sitl_process, udp_clients) -> None:
+    """Garbage from many ports makes no peer, and a full peer table keeps its peers: the ground
+    station keeps getting the vehicle's messages however many strangers talk to the SITL."""
+    rng = random.Random(3)
+    proc = sitl_process()
+    gcs = udp_clients(proc.port)
+    gcs.interval(m.MAVLINK_MSG_ID_ATTITUDE, 20)
+    assert gcs.latest("ATTITUDE", 2.0) is not None
+    strangers = [udp_clients(proc.port, sysid=200 + i) for i in range(30)]
+    for s in strangers[:20]:  # garbage only: never a peer
+        for _ in range(20):
+            s.sock.sendto(rng.randbytes(rng.randrange(1, 200)), s.addr)
+    for i, s in enumerate(strangers[20:]):  # valid MAVLink from 10 more ports: the table fills
+        s.sock.sendto(valid_packets(sysid=220 + i)[0], s.addr)
+    time.sleep(0.3)
+    gcs.receive(0.2)  # what was queued while the strangers talked
+    got = gcs.receive(1.0)
+    assert sum(1 for x in got if x.get_type() == "ATTITUDE") >= 10
+    assert proc.proc.poll() is None

@@ -7,7 +7,9 @@ every datagram to the vehicle (``SitlVehicle.handle_datagram``); at each step it
 cannot keep up, the pace is re-based rather than bursting to catch up (counted in ``overruns``).
 
 Peers: ``udpin``-style, the vehicle answers whoever talked to it in the last ``PEER_TIMEOUT``
-seconds (up to ``MAX_PEERS``), and ``udpout``-style it always sends to the ``out`` address.
+seconds (up to ``MAX_PEERS``; only a sender of valid MAVLink becomes one, and a full table
+refuses newcomers rather than dropping its peers), and ``udpout``-style it always sends to the
+``out`` address.
 Everything the vehicle sends goes to every peer (a MAVLink link is a broadcast medium).
 
 ``ScriptedPilot``: inputs on the simulated clock (arm, MANUAL_CONTROL, RC overrides), fed to the
@@ -159,6 +161,7 @@ class SitlServer:
         self.overruns = 0
         self.send_errors = 0
         self._peers: dict[tuple[str, int], float] = {}
+        self.peers_refused = 0
         family = socket.AF_INET6 if listen and ":" in listen[0] else socket.AF_INET
         self.sock = socket.socket(family, socket.SOCK_DGRAM)
         self.sock.setblocking(False)
@@ -196,11 +199,18 @@ class SitlServer:
                 self.send_errors += 1
                 continue
             addr = addr[:2]
-            if addr not in self._peers and len(self._peers) >= MAX_PEERS:
-                oldest = min(self._peers, key=self._peers.__getitem__)
-                del self._peers[oldest]
-            self._peers[addr] = time.monotonic()
-            self._send(self.vehicle.handle_datagram(data))
+            replies = self.vehicle.handle_datagram(data)
+            if addr in self._peers:
+                self._peers[addr] = time.monotonic()
+            elif self.vehicle.last_datagram_valid:
+                # A sender becomes a peer only by speaking valid MAVLink, and a full table keeps
+                # the peers it has (they leave after PEER_TIMEOUT of silence): garbage from many
+                # ports cannot push the ground station or the companion out.
+                if len(self._peers) < MAX_PEERS:
+                    self._peers[addr] = time.monotonic()
+                else:
+                    self.peers_refused += 1
+            self._send(replies)
 
     def run(self, should_stop: Callable[[], bool]) -> None:
         """Run until ``should_stop()`` or until ``duration`` simulated seconds have passed."""

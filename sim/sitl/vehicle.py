@@ -250,6 +250,8 @@ class SitlVehicle:
                                           self.config.system_id, self.config.pilot_gain)
         self.battery = Battery(capacity_mah=self.params["BATT_CAPACITY"])
         self.counters = Counters()
+        self.last_datagram_valid = False
+        """The last datagram handed to :meth:`handle_datagram` held at least one valid MAVLink message."""
         self.armed = False
         self.mode = int(ArduSubMode.MANUAL)
         self.pilot_failsafe = False
@@ -324,6 +326,7 @@ class SitlVehicle:
         if self._mav.buf_len() > 0:
             self.counters.truncated += 1
         self._reset_parser()
+        self.last_datagram_valid = any(m.get_msgId() >= 0 for m in msgs)
         for msg in msgs:
             try:
                 self._handle(msg)
