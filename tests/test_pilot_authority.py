@@ -2,7 +2,7 @@
 the vehicle mid-flight and stops its streams; the service must step back, say why, and never arm
 the vehicle again by itself (issue: it used to re-arm after any 2 s state gap or reconnect).
 
-The SITL vehicle runs as a process at 3x real time, the service in this process (its core is
+The SITL vehicle runs as a process at 5x real time, the service in this process (its core is
 inspected directly), its Zenoh telemetry read by a real subscriber; loopback only.
 """
 
@@ -21,7 +21,7 @@ from conftest import connect_subscriber, service_config, wait_until
 from autopilot.core.modes import Mode
 from autopilot.telemetry.schema import EventSample
 
-SPEED = 3.0
+SPEED = 5.0
 WATCH_VEHICLE_S = 30.0
 SCRIPT = Path(__file__).parent / "scripts" / "pilot_gcs.py"
 
