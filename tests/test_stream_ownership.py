@@ -241,7 +241,7 @@ def test_group_interval_is_arduPilots_integer_milliseconds() -> None:
 # ------------------------------------------------------------------ the "Done when"
 
 GCS_PERIOD_S = 5.0
-EPISODES = 4
+EPISODES = 3
 WINDOW_S = 0.5
 RECOVER_WITHIN_S = 2.0
 

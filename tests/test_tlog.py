@@ -54,8 +54,8 @@ def test_flushes_without_close(tmp_path):
     tlog = TlogWriter(path, flush_interval_s=0.05)
     try:
         tlog.write(heartbeat().pack(mavlink2.MAVLink(None, 255, 191)))
-        for _ in range(200):  # bounded wait: the writer thread flushes every 50 ms
-            if path.stat().st_size > 0:
+        for _ in range(200):  # bounded wait: the writer thread opens the file, flushes every 50 ms
+            if path.exists() and path.stat().st_size > 0:
                 break
             asyncio.run(asyncio.sleep(0.01))
         assert path.stat().st_size == 8 + len(heartbeat().pack(mavlink2.MAVLink(None, 255, 191)))
