@@ -40,14 +40,21 @@ class LoopStats:
     compute: deque[float] = field(default_factory=_window)
 
     def summary(self) -> dict[str, float]:
-        """Counts, and p50/p99 of lateness (ms) and compute time (us)."""
-        def pct(d: deque[float], q: float) -> float:
-            return float(np.percentile(np.fromiter(d, float), q)) if d else 0.0
+        """Counts, and p50/p99 of lateness (ms) and compute time (us). Built on the loop's
+        thread once a second: both percentiles from one partial sort per window."""
+        def p50_p99(d: deque[float]) -> tuple[float, float]:
+            if not d:
+                return 0.0, 0.0
+            a = np.array(d)
+            n = a.size - 1
+            i50, i99 = n // 2, (99 * n) // 100
+            part = np.partition(a, (i50, i99))
+            return float(part[i50]), float(part[i99])
+        lat50, lat99 = p50_p99(self.lateness)
+        com50, com99 = p50_p99(self.compute)
         return {"cycles": float(self.cycles), "overruns": float(self.overruns),
-                "lateness_p50_ms": pct(self.lateness, 50) * 1e3,
-                "lateness_p99_ms": pct(self.lateness, 99) * 1e3,
-                "compute_p50_us": pct(self.compute, 50) * 1e6,
-                "compute_p99_us": pct(self.compute, 99) * 1e6}
+                "lateness_p50_ms": lat50 * 1e3, "lateness_p99_ms": lat99 * 1e3,
+                "compute_p50_us": com50 * 1e6, "compute_p99_us": com99 * 1e6}
 
 
 class ControlScheduler:
