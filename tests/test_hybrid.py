@@ -64,7 +64,8 @@ def closed_loop(controller, steps, paths=PATHS, eta0=(0.0, 0.0, 0.0), limit=None
 
 @pytest.fixture(scope="module")
 def paper_runs():
-    """The paper's five runs, 60 s, both paths at once (a batch of two vehicles)."""
+    """The paper's five runs, 60 s, both paths at once (a batch of two vehicles); the tests that
+    use it are marked slow (``make check`` leaves them to ``make test``)."""
     return {name: closed_loop(build_controller(name, MODEL), 6000) for name in PAPER_COMBINATIONS}
 
 
@@ -77,6 +78,7 @@ def reversals(tau, rtol=1e-6):
     return np.array([np.count_nonzero(np.diff(np.sign(r))) for r in nz])
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", PAPER_COMBINATIONS)
 def test_every_paper_combination_converges_to_both_paths(paper_runs, name):
     run = paper_runs[name]
@@ -90,6 +92,7 @@ def test_every_paper_combination_converges_to_both_paths(paper_runs, name):
     assert np.all(np.isfinite(run["tau"]))
 
 
+@pytest.mark.slow
 def test_bsmc_has_far_fewer_torque_reversals_than_smc(paper_runs):
     for vehicle, path in enumerate(("straight", "circle")):
         smc = reversals(paper_runs["BB+SMC"]["tau"][:, vehicle])
@@ -98,6 +101,7 @@ def test_bsmc_has_far_fewer_torque_reversals_than_smc(paper_runs):
         assert np.all(bsmc * 50 < smc), (path, bsmc, smc)
 
 
+@pytest.mark.slow
 def test_bb_removes_the_speed_jump_of_cb_at_engage(paper_runs):
     for vehicle in range(2):
         V_r = stacked_reference(PATHS, 0.0).body_velocity[vehicle]
@@ -111,6 +115,7 @@ def test_bb_removes_the_speed_jump_of_cb_at_engage(paper_runs):
         assert bb_step < 0.2 and bb_step < 0.05 * np.hypot(*cb[:2])
 
 
+@pytest.mark.slow
 def test_lyapunov_function_decreases_along_the_nominal_bb_bsmc_run(paper_runs):
     """V_o = V_p + V_z (paper §3.4; V_z is eq. 21): V_p = 1/2 |e|^2 + sum k_i / (2 B_i) L_i^2,
     V_z = 1/2 S^T S + 1/(2 B_4) L_4^T L_4. During the soft start (the first ~2 s) the applied

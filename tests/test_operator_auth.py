@@ -242,6 +242,7 @@ def test_settings_default_serve_no_commands() -> None:
     assert not TelemetrySettings().command_access.served
 
 
+@pytest.mark.integration
 def test_telemetry_cli_takes_credentials_and_never_prints_them(tmp_path: Path) -> None:
     pw = tmp_path / "pw"
     pw.write_text("hunter2-secret\n")

@@ -82,6 +82,7 @@ def test_the_flight_goes_on_when_the_recorders_fail_and_stop_is_quick(tmp_path: 
     os.open(run_dir / "service.tlog", os.O_RDONLY | os.O_NONBLOCK)
 
 
+@pytest.mark.integration
 def test_an_unwritable_record_folder_is_one_line_and_a_non_zero_exit(tmp_path: Path) -> None:
     proc = subprocess.run([sys.executable, "-m", "autopilot", "run", "--record", "/proc/x/runs",
                            "--no-telemetry", "--duration", "1"], cwd=ROOT, capture_output=True,

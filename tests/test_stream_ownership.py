@@ -246,6 +246,7 @@ WINDOW_S = 0.5
 RECOVER_WITHIN_S = 2.0
 
 
+@pytest.mark.integration
 def test_service_takes_its_streams_back_from_a_gcs_every_time(sitl_process, run_service, udp_clients) -> None:
     """MAVProxy-like GCS on the same link (the SITL's one socket): REQUEST_DATA_STREAM(ALL, 4 Hz)
     every 5 s. After each, the service's ATTITUDE rate (per 0.5 s window) is back above 90% of

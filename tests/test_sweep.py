@@ -50,6 +50,7 @@ def assert_same(a: MonteCarloResult, b: MonteCarloResult) -> None:
 
 # --- the split ------------------------------------------------------------------------------------------
 
+@pytest.mark.slow
 def test_a_vehicles_numbers_do_not_depend_on_its_batch_200_vs_2x100_on_every_law() -> None:
     """No reduction across the vehicle axis in the laws, model or runner: bit for bit equal."""
     base = MonteCarloConfig(vehicles=200, duration=1.5, settle=0.75, laws=LAWS, seed=0)
