@@ -131,6 +131,17 @@ class _Expected:
         self.left = left
 
 
+def _seen(expected: _Expected | None, value: object) -> tuple[bool, _Expected | None]:
+    """One heartbeat showing ``value``: (it is what the core asked for, what is still expected
+    after it). An expectation not met counts the heartbeat down and lapses at zero."""
+    if expected is None:
+        return False, None
+    if expected.value == value:
+        return True, None
+    expected.left -= 1
+    return False, expected if expected.left > 0 else None
+
+
 @dataclass(frozen=True)
 class CommandReply:
     """The core's answer to an operator command: accepted or not, why, and what to send."""
@@ -266,33 +277,19 @@ class Autopilot:
         armed = bool(armed)
         first = not self._vehicle_seen
         self._vehicle_seen = True
-        exp = self._expect_armed
-        if exp is not None and exp.value == armed:
-            self._expect_armed = None
-        elif first:
-            if armed and not self._armed_by_us:
-                self._take_over("the vehicle was armed before the autopilot asked")
-        elif armed != self._armed:
-            if armed:
-                self._take_over("armed by someone else")
-            else:
-                self._take_over(self.DISARMED_BY_PILOT)
-            self._armed_by_us = False
-        if exp is not None and self._expect_armed is exp:
-            exp.left -= 1
-            if exp.left <= 0:
-                self._expect_armed = None
+        asked, self._expect_armed = _seen(self._expect_armed, armed)
+        if not asked:
+            if first:
+                if armed and not self._armed_by_us:
+                    self._take_over("the vehicle was armed before the autopilot asked")
+            elif armed != self._armed:
+                self._take_over("armed by someone else" if armed else self.DISARMED_BY_PILOT)
+                self._armed_by_us = False
         self._armed = armed
         if mode is not None:
-            mexp = self._expect_mode
-            if mexp is not None and mexp.value == mode:
-                self._expect_mode = None
-            elif self._vehicle_mode is not None and mode != self._vehicle_mode:
+            asked, self._expect_mode = _seen(self._expect_mode, mode)
+            if not asked and self._vehicle_mode is not None and mode != self._vehicle_mode:
                 self._take_over(f"flight mode changed to {ardusub_mode_name(mode)} by the pilot")
-            if mexp is not None and self._expect_mode is mexp:
-                mexp.left -= 1
-                if mexp.left <= 0:
-                    self._expect_mode = None
             self._vehicle_mode = int(mode)
 
     def observe_pilot_input(self, sticks: tuple[float, ...]) -> bool:

@@ -19,7 +19,6 @@ process model use.
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from dataclasses import dataclass
 from typing import Protocol
@@ -149,7 +148,7 @@ class _MixerOutput(_OutputStage):
         thrusts = self._thrusts_from_inputs(MixerInputs(yaw=yaw, forward=f, lateral=lat))
         saturated = scaled or (result is not None and result.ok and result.saturated)
         return Setpoint(msg, self._matrix @ thrusts, tuple(float(v) for v in sent), thrusts, scaled,
-                        saturated=saturated)
+                        allocation=result, saturated=saturated)
 
 
 class ManualControlOutput(_MixerOutput):
@@ -208,7 +207,8 @@ class PassthroughOutput(_OutputStage):
             achieved = self.allocator.allocation_matrix @ thrusts
         enc = encode.passthrough_pwm(self.target_system, self.target_component, self.layout, pwm)
         saturated = result is not None and result.ok and result.saturated
-        return Setpoint(enc.message, achieved, tuple(float(p) for p in pwm), thrusts, saturated=saturated)
+        return Setpoint(enc.message, achieved, tuple(float(p) for p in pwm), thrusts, allocation=result,
+                        saturated=saturated)
 
 
 OutputStage = ManualControlOutput | RcOverrideOutput | PassthroughOutput
@@ -296,8 +296,7 @@ class AllocatedOutput:
     def command(self, command: Command) -> Setpoint:
         """Allocate the law's wrench and express it as the stage's message; ``achieved_tau`` is
         what ArduSub's mix of that message produces."""
-        allocation = self.allocator.allocate(command.tau)
-        return dataclasses.replace(self.stage.setpoint(allocation), allocation=allocation)
+        return self.stage.setpoint(self.allocator.allocate(command.tau))
 
     def neutral(self) -> Setpoint:
         """The stage's neutral setpoint (computed once)."""
