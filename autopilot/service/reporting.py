@@ -30,7 +30,7 @@ from autopilot.service.cycle_log import CycleLog
 from autopilot.telemetry.channels import CycleRecord
 from autopilot.telemetry.publisher import TelemetryPublisher
 from autopilot.telemetry.schema import EventSample, StateSample, StatusSample
-from autopilot.vehicle.model import wrap_angle
+from autopilot.vehicle.model import wrap_angle_float
 
 log = logging.getLogger("autopilot.service")
 
@@ -169,7 +169,7 @@ class Reporter:
         eta_ref = ref.eta if ref is not None else eta
         eta_ref_dot = ref.eta_dot if ref is not None else zero
         error = np.array([eta_ref[0] - eta[0], eta_ref[1] - eta[1],
-                          float(wrap_angle(eta_ref[2] - eta[2]))])
+                          wrap_angle_float(float(eta_ref[2] - eta[2]))])
         v_c = command.velocity if command is not None else zero
         tau = result.tau_sent
         failsafe = bool(result.causes) and result.mode is Mode.FAILSAFE

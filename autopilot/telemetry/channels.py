@@ -43,7 +43,6 @@ from autopilot.telemetry.schema import (
     StatusSample,
     encode_event,
     encode_status,
-    state_to_json,
 )
 
 JSON_SCHEMA_ENCODING = "jsonschema"
@@ -310,7 +309,7 @@ def cycle_messages(rec: CycleRecord) -> list[ChannelMessage]:
         msg("/setpoint", {"message": rec.message, "values": _fl(s.output), "scaled": bool(rec.scaled)}),
         msg("/mode", {"mode": rec.mode, "engaged": bool(rec.engaged), "failsafe": bool(rec.failsafe),
                       "causes": list(rec.causes)}),
-        ChannelMessage("/state", ns, _with_timestamp(state_to_json(s), _stamp(ns))),
+        ChannelMessage("/state", ns, _with_timestamp(s.json_bytes, _stamp(ns))),
     ]
 
 

@@ -59,6 +59,7 @@ NaN is kept as NaN in binary. :func:`decode_state` accepts either encoding.
 
 from __future__ import annotations
 
+import functools
 import json
 import math
 import struct
@@ -168,6 +169,12 @@ class StateSample:
     thrust: Array = field(default_factory=lambda: np.zeros(0))
     output: Array = field(default_factory=lambda: np.zeros(0))
     internals: Mapping[str, Array] = field(default_factory=dict)
+
+    @functools.cached_property
+    def json_bytes(self) -> bytes:
+        """:func:`state_to_json` of this sample, encoded once: the Zenoh publisher and the
+        MCAP / Foxglove channels both send it."""
+        return state_to_json(self)
 
 
 @dataclass(frozen=True)
@@ -288,7 +295,7 @@ def decode_command(payload: bytes) -> str:
 def encode_state(s: StateSample, encoding: str = "json") -> bytes:
     """The state in ``encoding`` (``json`` or ``binary``)."""
     if encoding == "json":
-        return state_to_json(s)
+        return s.json_bytes
     if encoding == "binary":
         return state_to_binary(s)
     raise ValueError(f"unknown telemetry encoding {encoding!r}; expected one of {ENCODINGS}")
