@@ -21,11 +21,22 @@ from pathlib import Path
 _PORT_LINE = re.compile(r"listening on udp ([\d.]+):(\d+)")
 
 
-def free_tcp_port() -> int:
-    """A TCP port on 127.0.0.1 that was free a moment ago (bind port 0, read it, close)."""
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+def free_port(kind: int = socket.SOCK_DGRAM) -> int:
+    """A port on 127.0.0.1 that was free a moment ago (bind port 0, read it, close); ``kind`` is
+    ``socket.SOCK_DGRAM`` (UDP) or ``socket.SOCK_STREAM`` (TCP)."""
+    with socket.socket(socket.AF_INET, kind) as s:
         s.bind(("127.0.0.1", 0))
         return int(s.getsockname()[1])
+
+
+def free_udp_port() -> int:
+    """A free UDP port on 127.0.0.1 (:func:`free_port`)."""
+    return free_port(socket.SOCK_DGRAM)
+
+
+def free_tcp_port() -> int:
+    """A free TCP port on 127.0.0.1 (:func:`free_port`)."""
+    return free_port(socket.SOCK_STREAM)
 
 
 def stop_popen(popen: subprocess.Popen, sig: int = signal.SIGINT, timeout: float = 10.0) -> int:

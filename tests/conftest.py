@@ -31,7 +31,10 @@ from typing import Any, TypeVar
 
 import pytest
 
+from sim.processes import free_port, free_tcp_port, free_udp_port  # noqa: F401 (re-exported to the tests)
+
 ROOT = Path(__file__).resolve().parent.parent
+
 LOOPBACK = "127.0.0.1"
 ZENOH_LOOPBACK_PREFIX = f"tcp/{LOOPBACK}:"
 
@@ -55,19 +58,7 @@ def pytest_configure(config: pytest.Config) -> None:
 
 # ------------------------------------------------------------------------------------- ports
 
-def free_port(kind: int = socket.SOCK_DGRAM) -> int:
-    """A port on 127.0.0.1 that was free a moment ago (bind port 0, read it, close)."""
-    with socket.socket(socket.AF_INET, kind) as s:
-        s.bind((LOOPBACK, 0))
-        return int(s.getsockname()[1])
-
-
-def free_udp_port() -> int:
-    return free_port(socket.SOCK_DGRAM)
-
-
-def free_tcp_port() -> int:
-    return free_port(socket.SOCK_STREAM)
+# free_port, free_udp_port and free_tcp_port: sim.processes (imported above), shared with the demo.
 
 
 # ------------------------------------------------------------------------------- bounded waits

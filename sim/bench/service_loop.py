@@ -58,7 +58,7 @@ from autopilot.service.wiring import build_autopilot
 from autopilot.telemetry.schema import StateSample, encode_state
 from autopilot.vehicle.model import wrap_angle_float
 from sim.bench import Case
-from sim.processes import stop_popen
+from sim.processes import free_tcp_port, stop_popen
 
 ROOT = Path(__file__).resolve().parents[2]
 PERIOD = 0.01  # s, the default 100 Hz loop
@@ -154,12 +154,6 @@ CASES: list[Case] = [
 
 
 # ------------------------------------------------------------------------- process level
-
-def _free_port(kind: int = socket.SOCK_DGRAM) -> int:
-    with socket.socket(socket.AF_INET, kind) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
 
 def _cpu_seconds(pid: int) -> float:
     stat = Path(f"/proc/{pid}/stat").read_text()
@@ -314,7 +308,7 @@ def measure_rate(rate: float, seconds: float = 8.0, settle: float = 3.0) -> Rate
     are start-up and not measured)."""
     tmp = Path(tempfile.mkdtemp(prefix="uuv-bench-"))
     vehicle = FakeVehicle()
-    zport = _free_port(socket.SOCK_STREAM)
+    zport = free_tcp_port()
     err = (tmp / "service.err").open("w")
     proc = subprocess.Popen(
         [sys.executable, "-m", "autopilot", "run", "--config", str(_config_for_rate(rate, tmp)),
@@ -395,7 +389,7 @@ def measure_demo_load(seconds: float = 10.0, settle: float = 4.0) -> DemoLoad:
         service = subprocess.Popen(
             [sys.executable, "-m", "autopilot", "run", "--vehicle-address", f"127.0.0.1:{port}",
              "--record", str(tmp / "rec"), "--duration", str(seconds + settle + 10.0),
-             "--zenoh-listen", f"tcp/127.0.0.1:{_free_port(socket.SOCK_STREAM)}"],
+             "--zenoh-listen", f"tcp/127.0.0.1:{free_tcp_port()}"],
             cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         time.sleep(settle)
         c0, s0, w0 = _cpu_seconds(service.pid), _cpu_seconds(sitl.pid), time.perf_counter()
