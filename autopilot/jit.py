@@ -56,3 +56,22 @@ def plain(fn: Callable[..., Any]) -> Callable[..., Any]:
     compare the two."""
     inner: Callable[..., Any] = getattr(fn, "py_func", fn)
     return inner
+
+
+def warm() -> None:
+    """Compile (or load from the cache) every kernel the service flies: build the default
+    service's core, whose parts warm their kernels when they are built. ``python -m autopilot.jit``
+    runs it; docker/Dockerfile does at build time, so the image starts without compiling."""
+    from autopilot.service.config import load_service_config
+    from autopilot.service.wiring import build_autopilot
+
+    build_autopilot(load_service_config(overrides={"recording.directory": "", "telemetry.enabled": False}))
+
+
+if __name__ == "__main__":
+    import time
+
+    t0 = time.perf_counter()
+    warm()
+    print(f"kernels {'compiled' if ENABLED else 'not compiled (plain Python)'}: "
+          f"{time.perf_counter() - t0:.2f} s")

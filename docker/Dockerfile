@@ -19,7 +19,10 @@ COPY config /src/config
 # Unset by default. For linux/arm/v7, where PyPI has no numpy/scipy wheels:
 #   --build-arg PIP_EXTRA_INDEX_URL=https://www.piwheels.org/simple
 ARG PIP_EXTRA_INDEX_URL
+# `python -m autopilot.jit` compiles the kernels into the package's cache while the image is built
+# (as root, site-packages is writable): the service then starts without compiling them.
 RUN pip install --no-cache-dir /src \
+ && python -m autopilot.jit \
  && rm -rf /src \
  && useradd --create-home uuv
 USER uuv
