@@ -6,16 +6,22 @@ once, in the subset of Python numba compiles (floats, tuples, numpy arrays index
 element, ``math``), so the fallback runs the very same code as plain Python: the same results,
 only slower. ``fastmath`` stays off, so compiled and plain kernels round alike (IEEE 754 double).
 
-Compiled code is cached on disk (``__pycache__`` beside the source, or numba's user-wide cache
-when that is read-only), so only the first process after an install compiles. Modules that own
-kernels warm them when their objects are built, never inside a control cycle.
+Compiled code is cached on disk, so only the first process after a change compiles. numba keys
+its cache on the file of the kernel alone: a cached kernel that calls a changed kernel of another
+file would be stale. So the cache lives in a folder named by a digest of the project's sources
+(``<user cache>/uuv-autopilot/numba-<digest>``; ``NUMBA_CACHE_DIR`` set by the user wins): any
+change of the code starts a fresh cache. Where that folder is not writable numba falls back to
+``__pycache__`` beside the source, then to its own user-wide cache. Modules that own kernels warm
+them when their objects are built, never inside a control cycle.
 """
 
 from __future__ import annotations
 
+import hashlib
 import logging
 import os
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any, TypeVar
 
 F = TypeVar("F", bound=Callable[..., Any])
@@ -33,8 +39,29 @@ def _numba_njit() -> Callable[..., Any] | None:
     except Exception as exc:  # any failure to import means: run the plain kernels
         _log.debug("numba unavailable (%s): kernels run as plain Python", exc)
         return None
+    if not os.environ.get("NUMBA_CACHE_DIR"):
+        numba.config.CACHE_DIR = str(cache_folder())  # type: ignore[attr-defined]
     njit: Callable[..., Any] = numba.njit
     return njit
+
+
+def source_digest() -> str:
+    """A digest of every Python source of the ``autopilot`` and ``sim`` packages (12 hex digits)."""
+    here = Path(__file__).resolve().parent
+    h = hashlib.sha256()
+    for package in (here, here.parent / "sim"):
+        if not package.is_dir():
+            continue
+        for path in sorted(package.rglob("*.py")):
+            h.update(str(path.relative_to(package.parent)).encode())
+            h.update(path.read_bytes())
+    return h.hexdigest()[:12]
+
+
+def cache_folder() -> Path:
+    """Where the compiled kernels of this version of the sources are cached (module docstring)."""
+    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    return Path(base) / "uuv-autopilot" / f"numba-{source_digest()}"
 
 
 _NJIT = _numba_njit()

@@ -19,13 +19,14 @@ COPY config /src/config
 # Unset by default. For linux/arm/v7, where PyPI has no numpy/scipy wheels:
 #   --build-arg PIP_EXTRA_INDEX_URL=https://www.piwheels.org/simple
 ARG PIP_EXTRA_INDEX_URL
-# `python -m autopilot.jit` compiles the kernels into the package's cache while the image is built
-# (as root, site-packages is writable): the service then starts without compiling them.
+# `python -m autopilot.jit` compiles the kernels into the user's cache while the image is built,
+# once for root (the blueos stage) and once for uuv: the service then starts without compiling.
 RUN pip install --no-cache-dir /src \
  && python -m autopilot.jit \
  && rm -rf /src \
  && useradd --create-home uuv
 USER uuv
+RUN python -m autopilot.jit
 # The service records into ./runs (recording.directory): a folder the user can write.
 WORKDIR /home/uuv
 # 14550/udp: MAVLink from the vehicle; 7447/tcp: Zenoh peer endpoint.
