@@ -1,7 +1,8 @@
 """Reference forms of the dynamics, for tests only: the EKF's RK4 step on the numpy model.
 
-The estimator runs the float form ``autopilot.estimation.dynamic_ekf.FloatModel`` (its only copy
-of the dynamics); the plant and batch runs the vectorised ``autopilot.vehicle.model.VehicleModel``.
+The estimator runs the compiled model kernels ``autopilot.vehicle.kernels`` (its only copy of
+the dynamics, also behind ``autopilot.estimation.dynamic_ekf.FloatModel``); the plant and batch
+runs the vectorised ``autopilot.vehicle.model.VehicleModel``.
 These functions are the estimator's step written on ``VehicleModel`` with numpy, the reference
 tests/test_estimation_ekf.py checks ``FloatModel`` against (to ~1e-13) and tests use as truth.
 """

@@ -284,6 +284,7 @@ def test_estimate_at_predicts_without_changing_the_filter() -> None:
         state = model.rk4_step(state, tau, 0.01)
     np.testing.assert_allclose(first.eta, state[:3], atol=1e-4)
     np.testing.assert_allclose(first.nu, state[3:], atol=1e-6)
+    assert first.nu_dot is not None
     np.testing.assert_allclose(first.nu_dot, model.acceleration(first.nu, tau))
     assert first.t == 3.0
     assert est.estimate_at(0.0).t == 1.0  # never backwards
@@ -330,6 +331,7 @@ def test_broken_covariance_resets_the_filter_and_says_so(caplog) -> None:
     assert "EKF reset" in caplog.text
     assert est.valid
     e = est.estimate_at(0.5)
+    assert e.nu_dot is not None
     assert np.all(np.isfinite(e.eta)) and np.all(np.isfinite(e.nu)) and np.all(np.isfinite(e.nu_dot))
 
 
@@ -423,6 +425,7 @@ def test_estimate_at_equals_the_numpy_reference_prediction(vehicle: str) -> None
         assert e.t == 1.0 + horizon
         np.testing.assert_allclose(e.eta, eta, rtol=1e-9, atol=1e-12)
         np.testing.assert_allclose(e.nu, nu, rtol=1e-9, atol=1e-12)
+        assert e.nu_dot is not None
         np.testing.assert_allclose(e.nu_dot, nu_dot, rtol=1e-9, atol=1e-12)
     assert est.time == 1.0
 
@@ -450,3 +453,47 @@ def test_fuzzed_fixes_far_away_never_agree_enough_to_move_the_estimate() -> None
         outcomes.append(est.add(Measurement.of(K.POSITION, t, 30.0 + abs(x), y)))
         est.add(Measurement.of(K.HEADING, t, 0.3))
     assert Outcome.REINITIALISED not in outcomes
+
+
+@pytest.mark.parametrize("how", ["deepcopy", "pickle"])
+def test_a_copied_estimator_goes_on_as_the_original(how: str) -> None:
+    """A deep copy or a pickle (the bench and the study copy cores) is one estimator: its filters,
+    estimates and input schedule go on exactly as the original's, and never touch it."""
+    import copy
+    import pickle
+
+    est = StateEstimator(load_vehicle("bluerov2"), load_estimator_config())
+    est.set_input(np.array([5.0, 1.0, 0.2]), 0.0)
+    est.add(Measurement.of(K.POSITION, 0.0, 1.0, 2.0))
+    est.add(Measurement.of(K.HEADING, 0.0, 0.3))
+    twin = copy.deepcopy(est) if how == "deepcopy" else pickle.loads(pickle.dumps(est))
+    for k in range(1, 30):
+        t = 0.01 * k
+        for e in (est, twin):
+            e.set_input(np.array([5.0, 1.0, 0.2 + 0.01 * k]), t)
+            e.add(Measurement.of(K.POSITION, t, 1.0 + 0.001 * k, 2.0))
+            e.add(Measurement.of(K.BODY_VELOCITY, t, 0.01 * k, 0.0))
+        a, b = est.estimate_at(t + 0.01), twin.estimate_at(t + 0.01)
+        for x, y in ((a.eta, b.eta), (a.nu, b.nu), (a.nu_dot, b.nu_dot)):
+            np.testing.assert_array_equal(x, y)
+        np.testing.assert_array_equal(est.pose_covariance, twin.pose_covariance)
+        np.testing.assert_array_equal(est.velocity_covariance, twin.velocity_covariance)
+    twin.add(Measurement.of(K.POSITION, 1.0, 1.5, 2.0))
+    assert est.time == pytest.approx(0.29) and twin.time == 1.0
+
+
+def test_a_measurement_is_frozen_and_replaceable() -> None:
+    """Measurement's own __init__ (the hot path builds several a cycle) keeps the dataclass's
+    behaviour: frozen, keyword arguments and defaults, dataclasses.replace, pickle."""
+    import dataclasses
+    import pickle
+
+    m = Measurement(kind=K.POSITION, t=1.0, value=np.array([2.0, 3.0]), source="x")
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        m.t = 2.0  # type: ignore[misc]
+    r = dataclasses.replace(m, t=2.0)
+    assert (r.kind, r.t, r.variance, r.source) == (K.POSITION, 2.0, None, "x")
+    np.testing.assert_array_equal(r.value, [2.0, 3.0])
+    p = pickle.loads(pickle.dumps(m))
+    assert (p.kind, p.t, p.source) == (m.kind, m.t, m.source)
+    assert [f.name for f in dataclasses.fields(Measurement)] == ["kind", "t", "value", "variance", "source"]

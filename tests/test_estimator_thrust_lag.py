@@ -36,14 +36,17 @@ def lagged_truth(t_end: float, lag: float, h: float = 1e-3) -> np.ndarray:
 def test_without_a_lag_the_step_acts_at_once():
     est = started(0.0)
     e = est.estimate_at(0.0)
+    assert e.nu_dot is not None
     np.testing.assert_allclose(e.nu_dot, STEP / MODEL.inertia, rtol=1e-12)
 
 
 def test_with_a_lag_the_acceleration_builds_up_and_the_prediction_follows_the_lagged_plant():
     lag = 0.1
     est = started(lag)
-    assert np.allclose(est.estimate_at(0.0).nu_dot, 0.0)
+    now = est.estimate_at(0.0).nu_dot
+    assert now is not None and np.allclose(now, 0.0)
     later = est.estimate_at(0.3)
+    assert later.nu_dot is not None
     acting = STEP * (1.0 - math.exp(-0.3 / lag))
     np.testing.assert_allclose(later.nu_dot, MODEL.acceleration(later.nu, acting), rtol=1e-9)
     np.testing.assert_allclose(later.nu, lagged_truth(0.3, lag), rtol=2e-3, atol=1e-6)

@@ -47,10 +47,16 @@ Use in a loop (one vehicle)::
     est.set_input(tau, t)                                    # tau applies from t on
 
 Speed: ``add`` and ``estimate_at`` are on the control loop's hot path (100 Hz, and 5x real time
-against SITL). Both run on Python floats: the filters' algebra in ``float_kalman.py``, the model
-as ``dynamic_ekf.FloatModel`` (tested equal to ``VehicleModel``), the input schedule as float
-tuples searched by bisection; the filterpy filters hold x and P between calls, and the tests
-check the float path against filterpy's predict/update and the numpy model to 1e-9.
+against SITL). Their arithmetic is compiled (``estimation.kernels``, numba through
+``autopilot.jit``; the same functions run as plain Python without it): one kernel call per
+``add`` after the validation (``kernels.fuse``: the prediction with its sub-steps, input schedule
+and thruster lag, both health checks, the innovation, the gate distance and the Joseph update),
+one per ``estimate_at`` (``kernels.estimate``) and one per ``set_input``. They work on one float64
+array holding both filters and the acting wrench, and one holding the input schedule; this class
+keeps what must stay Python: the measurement objects, outcomes, counters, streaks and logging.
+The filterpy filters' ``x`` and ``P`` read and write that array. The tests check the kernels
+against their plain functions and filterpy's predict/update and the numpy model (to 1e-9), and
+that the hot path never compiles (the kernels are warmed at import).
 ``uuv-autopilot bench estimation`` times them.
 
 Measurement rates matter with the paper's noise: its process variances are per 0.01 s, so
@@ -63,15 +69,12 @@ from __future__ import annotations
 
 import dataclasses
 import enum
-import itertools
 import logging
 import math
 import os
-from bisect import bisect_left, bisect_right
 from collections import Counter
 from collections.abc import Mapping
 from dataclasses import dataclass
-from operator import itemgetter
 from pathlib import Path
 from typing import Any
 
@@ -79,12 +82,16 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from autopilot.config import ConfigError, Section, config_file, load_yaml
+from autopilot.estimation import kernels
+from autopilot.estimation.dynamic_ekf import COMPONENTS as DYNAMIC_COMPONENTS
 from autopilot.estimation.dynamic_ekf import DynamicEKF
-from autopilot.estimation.float_kalman import Rows, Vector, all_finite, diagonal_rows, healthy_covariance
-from autopilot.estimation.gating import RejectionStreaks, consistent, squared_distance
-from autopilot.estimation.kinematic_kf import KINEMATIC_KINDS, KinematicKF, pose_step_floats
+from autopilot.estimation.float_kalman import Vector
+from autopilot.estimation.gating import RejectionStreaks, consistent
+from autopilot.estimation.kinematic_kf import COMPONENTS as KINEMATIC_COMPONENTS
+from autopilot.estimation.kinematic_kf import KINEMATIC_KINDS, KinematicKF
 from autopilot.estimation.measurements import Measurement, MeasurementKind
 from autopilot.state import Estimate
+from autopilot.vehicle.kernels import model_params
 from autopilot.vehicle.model import VehicleModel, wrap_angle_float
 
 Array = NDArray[np.float64]
@@ -307,8 +314,7 @@ class EstimatorNotInitialisedError(RuntimeError):
 # The estimator
 
 
-_start_time = itemgetter(0)  # of an input schedule entry (t, tau)
-_ZERO3: Vector = (0.0, 0.0, 0.0)
+_SCHEDULE_CAPACITY = 16  # rows of the input schedule to start with (grown when needed)
 
 
 @dataclass(frozen=True, slots=True)
@@ -316,9 +322,13 @@ class _KindSettings:
     """What the estimator needs per measurement kind (looked up once per measurement)."""
 
     size: int          # components measured
-    R: Rows            # configured measurement covariance (diagonal)
+    variance: Vector   # configured measurement variances (R diagonal)
     gate: float        # chi-square threshold on d2
     kinematic: bool    # fused by the pose KF (else by the velocity EKF)
+    offset: int        # the filter's block in the state array (kernels.KIN / kernels.DYN)
+    i: int             # the state components measured (j = -1 for one)
+    j: int
+    wrap: bool         # the filter keeps an angle (the pose KF: heading wrapped)
 
 
 class StateEstimator:
@@ -326,25 +336,39 @@ class StateEstimator:
 
     ``model`` is the vehicle model of the process (paper eq. 1, decoupled eq. 3-5 / Fossen form); ``config``
     defaults to ``load_estimator_config()``.
+
+    Both filters and the wrench acting at the filter time live in one float64 array (the layout
+    of ``estimation.kernels``), the input schedule in another (rows ``[t, X, Y, N]``); the
+    compiled kernels do the arithmetic of ``add`` and ``estimate_at`` on them, this class the
+    validation, outcomes, counters, streaks and logging.
     """
 
     def __init__(self, model: VehicleModel, config: EstimatorConfig | None = None) -> None:
         self.model = model
         self.config = config if config is not None else load_estimator_config()
         c = self.config
+        # The state (kernels' layout) in [:STATE_SIZE], estimate_at's scratch copy of it after it:
+        # one array and no views of it kept, so that a deepcopy or a pickle stays one state.
+        self._S = np.zeros(2 * kernels.STATE_SIZE)
         self._kin = KinematicKF(c.pose_process_variance, c.process_noise_period,
-                                c.velocity_error_correlation_time)
-        self._dyn = DynamicEKF(model, c.velocity_process_variance, c.process_noise_period)
-        self._model_floats = self._dyn.float_model
-        self._lag = c.thrust_time_constant
-        # (time from which it applies, tau): strictly increasing times, never empty.
-        self._inputs: list[tuple[float, Vector]] = [(-math.inf, _ZERO3)]
+                                c.velocity_error_correlation_time, buffer=self._S, offset=kernels.KIN)
+        self._dyn = DynamicEKF(model, c.velocity_process_variance, c.process_noise_period,
+                               buffer=self._S, offset=kernels.DYN)
+        self._C = np.concatenate([
+            model_params(model), self._kin._q_rate, self._dyn._q_rate,
+            [c.velocity_error_correlation_time, c.thrust_time_constant, c.max_step],
+            c.initial_velocity_variance, [*c.position_variance, c.heading_variance]]).astype(np.float64)
+        assert self._C.shape == (kernels.N_CONFIG,)
+        self._max_gap = float(c.max_gap)  # floats only into the kernels: no compile in a cycle
+        # The input schedule: rows (time from which it applies, X, Y, N), strictly increasing
+        # times, never empty (row 0 from -inf).
+        self._sched = np.zeros((_SCHEDULE_CAPACITY, kernels.SCHEDULE_COLUMNS))
+        self._sched[0, 0] = -math.inf
+        self._n_inputs = 1
         self._counts: Counter[tuple[MeasurementKind | None, Outcome]] = Counter()
         self._resets: Counter[str] = Counter()
         self._invalid_inputs = 0
-        self._kinds = {kind: _KindSettings(kind.size, diagonal_rows(c.measurement_variance(kind).tolist()),
-                                           c.gate(kind), kind in KINEMATIC_KINDS)
-                       for kind in MeasurementKind}
+        self._kinds = {kind: _make_settings(kind, c) for kind in MeasurementKind}
         self._clear_state()
 
     def _clear_state(self) -> None:
@@ -354,7 +378,8 @@ class StateEstimator:
         self._last_t: dict[MeasurementKind, float] = {}
         self._streaks = RejectionStreaks()
         self._last_update_t: float | None = None
-        self._thrust: Vector = _ZERO3  # the wrench acting at the filter time (thruster lag)
+        # the wrench acting at the filter time (thruster lag)
+        self._S[kernels.THRUST:kernels.THRUST + 3] = 0.0
         self.last_innovation: tuple[MeasurementKind, float, Outcome] | None = None
         """The latest gated measurement's kind, its innovation's squared Mahalanobis distance
         (the NIS: chi-square with ``kind.size`` degrees of freedom when the filter is consistent)
@@ -365,8 +390,7 @@ class StateEstimator:
     @property
     def valid(self) -> bool:
         """True when initialised and both covariances are finite and positive definite."""
-        return (self._initialised and healthy_covariance(self._kin.covariance_floats())
-                and healthy_covariance(self._dyn.covariance_floats()))
+        return self._initialised and bool(kernels.both_healthy(self._S))
 
     @property
     def time(self) -> float | None:
@@ -406,31 +430,38 @@ class StateEstimator:
         malformed ``tau`` (or ``t``) is refused with a warning and counted; returns False then.
         """
         try:
-            values = tuple(np.asarray(tau, dtype=float).reshape(3).tolist())
+            if type(tau) is np.ndarray and tau.shape == (3,) and tau.dtype == np.float64:
+                X, Y, N = tau.tolist()  # the usual case
+            else:
+                X, Y, N = np.asarray(tau, dtype=float).reshape(3).tolist()
             t = float(t)
         except (TypeError, ValueError):
-            values, t = (math.nan,) * 3, math.nan
-        if not (all(map(math.isfinite, values)) and math.isfinite(t)):
+            X = Y = N = t = math.nan
+        if not (math.isfinite(X) and math.isfinite(Y) and math.isfinite(N) and math.isfinite(t)):
             self._invalid_inputs += 1
             log.warning("estimator: refused input tau=%r at t=%r (not finite / not 3 numbers)", tau, t)
             return False
         if self._t is not None:
             t = max(t, self._t)
-        inputs = self._inputs[:bisect_left(self._inputs, t, key=_start_time)]  # a new list
-        inputs.append((t, values))
-        # Bounded history even before initialisation: nothing older than max_gap is ever needed.
-        oldest_needed = bisect_right(inputs, t - self.config.max_gap, key=_start_time) - 1
-        self._inputs = inputs[oldest_needed:] if oldest_needed > 0 else inputs
+        max_gap = self._max_gap
+        n = kernels.schedule_set(self._sched, self._n_inputs, t, X, Y, N, max_gap)
+        while n < 0:  # full: twice the rows, and again
+            grown = np.zeros((2 * self._sched.shape[0], kernels.SCHEDULE_COLUMNS))
+            grown[:self._n_inputs] = self._sched[:self._n_inputs]
+            self._sched = grown
+            n = kernels.schedule_set(self._sched, self._n_inputs, t, X, Y, N, max_gap)
+        self._n_inputs = n
         return True
 
     @property
     def input_schedule(self) -> tuple[tuple[float, Array], ...]:
         """The inputs kept: (time from which it applies (s), body wrench (N, N, N m)), oldest first."""
-        return tuple((t_i, np.array(tau_i)) for t_i, tau_i in self._inputs)
+        rows = self._sched[:self._n_inputs]
+        return tuple((float(row[0]), row[1:4].copy()) for row in rows)
 
     def input_at(self, t: float) -> Array:
         """The body wrench (N, N, N m) the estimator assumes at time ``t``, a new array."""
-        return np.array(self._input_floats_at(t))
+        return np.array(self._input_floats_at(float(t)))
 
     def initialize(self, eta: ArrayLike, nu: ArrayLike, t: float,
                    pose_variance: ArrayLike | None = None,
@@ -454,12 +485,12 @@ class StateEstimator:
         self._kin.set_state(eta, np.diag(pv))
         self._dyn.set_state(nu, np.diag(vv))
         self._t = float(t)
-        self._thrust = self._input_floats_at(self._t)
+        self._S[kernels.THRUST:kernels.THRUST + 3] = self._input_floats_at(self._t)
         self._initialised = True
         self._pending = {}
         self._streaks = RejectionStreaks()
         self._last_update_t = float(t)
-        self._prune_inputs()
+        self._n_inputs = kernels.prune(self._sched, self._n_inputs, self._t)
 
     def reset(self) -> None:
         """Forget the state (not the counters nor the input): initialise again from the next fixes."""
@@ -485,34 +516,28 @@ class StateEstimator:
         most ``max_gap`` s: the returned ``Estimate.t`` is the time actually predicted to.
         Raises EstimatorNotInitialisedError before initialisation (check ``valid``).
         """
-        if not self._initialised or self._t is None:
+        t_now = self._t
+        if not self._initialised or t_now is None:
             raise EstimatorNotInitialisedError("no estimate yet: waiting for a position and a heading fix")
         t_asked = float(t)
-        t_end = t_asked if math.isfinite(t_asked) else self._t
-        t_end = min(max(t_end, self._t), self._t + self.config.max_gap)
-        eta = eta_now = self._kin.mean_floats()
-        nu = nu_now = self._dyn.mean_floats()
-        thrust = thrust_now = self._thrust
-        model = self._model_floats
-        for h, tau in self._substeps(self._t, t_end):  # floats: inf/nan propagate, nothing raises
-            acting, thrust = self._acting(thrust, tau, h)
-            nu_next = model.rk4(nu, acting, h)
-            eta = pose_step_floats(eta, nu, nu_next, h)
-            nu = nu_next
-        if not (all_finite(eta) and all_finite(nu)):
+        t_end = t_asked if math.isfinite(t_asked) else t_now
+        if t_now > t_end:  # t_end = min(max(t_end, t_now), t_now + max_gap)
+            t_end = t_now
+        limit = t_now + self._max_gap
+        if limit < t_end:
+            t_end = limit
+        out = np.empty(9)
+        if not kernels.estimate(self._S, self._C, self._sched, self._n_inputs, t_now, t_end, out):
             log.warning("estimator: prediction to t=%.3f not finite; returning the estimate at t=%.3f",
-                        t_end, self._t)
-            eta, nu, t_end, thrust = eta_now, nu_now, self._t, thrust_now
-        nu_dot = model.acceleration(nu, thrust if self._lag > 0.0 else self._input_floats_at(t_end))
-        if not all_finite(nu_dot):
-            nu_dot = _ZERO3
-        return Estimate(eta=np.array((eta[0], eta[1], wrap_angle_float(eta[2]))), nu=np.array(nu),
-                        nu_dot=np.array(nu_dot), t=t_end)
+                        t_end, t_now)
+            t_end = t_now
+        return Estimate(eta=out[0:3], nu=out[3:6], nu_dot=out[6:9], t=t_end)
 
     # ---- internals -------------------------------------------------------------------------
 
-    def _validated(self, m: Measurement, settings: _KindSettings) -> tuple[float, Vector, Rows] | None:
-        """(t, z, R) of a well-formed measurement, else None. Heading values wrapped to [-pi, pi)."""
+    def _validated(self, m: Measurement, settings: _KindSettings) -> tuple[float, Vector, Vector] | None:
+        """(t, z, variances) of a well-formed measurement, else None. Heading values wrapped to
+        [-pi, pi)."""
         try:
             t = float(m.t)
             value = m.value
@@ -521,17 +546,17 @@ class StateEstimator:
             else:
                 z = tuple(np.asarray(value, dtype=float).reshape(settings.size).tolist())
             if m.variance is None:
-                R: Rows | None = settings.R
+                var: Vector | None = settings.variance
             else:
-                var = np.asarray(m.variance, dtype=float).reshape(settings.size).tolist()
-                R = diagonal_rows(var) if all_finite(var) and min(var) > 0 else None
+                given = tuple(np.asarray(m.variance, dtype=float).reshape(settings.size).tolist())
+                var = given if math.isfinite(sum(given)) and min(given) > 0 else None
         except (TypeError, ValueError, AttributeError):
             return None
-        if R is None or not (math.isfinite(t) and all_finite(z)):
+        if var is None or not (math.isfinite(t) and math.isfinite(sum(z))):
             return None
         if m.kind is MeasurementKind.HEADING:
             z = (wrap_angle_float(z[0]),)
-        return t, z, R
+        return t, z, var
 
     def _add(self, m: Measurement) -> Outcome:
         kind = m.kind
@@ -541,29 +566,47 @@ class StateEstimator:
             level = logging.WARNING if self._counts[(kind, Outcome.INVALID)] == 0 else logging.DEBUG
             log.log(level, "estimator: invalid measurement dropped: %r", m)
             return Outcome.INVALID
-        t, z, R = checked
+        t, z, var = checked
         last_t = self._last_t
         if last_t.get(kind) == t:
             return Outcome.DUPLICATE
-        if self._t is not None and t < self._t:
+        t_now = self._t
+        if t_now is not None and t < t_now:
             return Outcome.STALE
-        if self._initialised and self._t is not None and t - self._t > self.config.max_gap:
+        if self._initialised and t_now is not None and t - t_now > self._max_gap:
             log.warning("estimator: %.3f s without measurements (> max_gap %.3f s): filters reset",
-                        t - self._t, self.config.max_gap)
+                        t - t_now, self._max_gap)
             self._resets["time_gap"] += 1
             self._clear_state()
             last_t = self._last_t
         last_t[kind] = t
-        if not self._initialised:
-            return self._initialise_from(kind, t, z, R)
-        self._predict_to(t)
-        return self._fuse(kind, settings, t, z, R)
+        if not self._initialised or t_now is None:
+            return self._initialise_from(kind, t, z, var)
+        two = settings.size == 2
+        resets, kin_code, self._n_inputs, d2, accepted, code = kernels.fuse(
+            self._S, self._C, self._sched, self._n_inputs, t_now, t, settings.offset, settings.i,
+            settings.j, settings.size, z[0], z[1] if two else 0.0, var[0], var[1] if two else 0.0,
+            settings.gate, settings.wrap)
+        if resets:
+            self._dynamic_reset(resets)
+        self._t = t
+        if kin_code:
+            self._kinematic_reset(kin_code)
+        if not accepted:
+            return self._gated(kind, settings, t, z, var, d2)
+        self.last_innovation = (kind, d2, Outcome.ACCEPTED)
+        if self._streaks.of(kind):
+            self._streaks = self._streaks.after(kind, False, t, z)
+        self._last_update_t = t
+        if code:
+            self._health_reset(settings, code)
+        return Outcome.ACCEPTED
 
-    def _initialise_from(self, kind: MeasurementKind, t: float, z: Vector, R: Rows) -> Outcome:
+    def _initialise_from(self, kind: MeasurementKind, t: float, z: Vector, var: Vector) -> Outcome:
         if kind not in KINEMATIC_KINDS:
             return Outcome.NOT_INITIALISED
         self._pending = {k: p for k, p in self._pending.items() if t - p[0] <= self.config.max_gap}
-        self._pending[kind] = (t, z, tuple(R[i][i] for i in range(len(z))))
+        self._pending[kind] = (t, z, var)
         if len(self._pending) < len(KINEMATIC_KINDS):
             return Outcome.BUFFERED
         (t_p, pos, var_p) = self._pending[MeasurementKind.POSITION]
@@ -578,131 +621,79 @@ class StateEstimator:
         log.info("estimator: initialised at t=%.3f from a position and a heading fix", t0)
         return Outcome.INITIALISED
 
-    def _fuse(self, kind: MeasurementKind, settings: _KindSettings, t: float, z: Vector,
-              R: Rows) -> Outcome:
-        filt: KinematicKF | DynamicEKF = self._kin if settings.kinematic else self._dyn
-        y, S = filt.innovation_floats(kind, z, R)
-        d2 = squared_distance(y, S)
-        if d2 <= settings.gate:
-            filt.update_floats(kind, y, S, R)
-            outcome = Outcome.ACCEPTED
-        elif (self._streaks.of(kind) >= self.config.max_consecutive_rejections
-              and self._streaks.span(kind, t) >= self.config.min_reinit_time
-              and self._consistent_with_streak(kind, t, z, R)):
+    def _gated(self, kind: MeasurementKind, settings: _KindSettings, t: float, z: Vector,
+               var: Vector, d2: float) -> Outcome:
+        """A measurement outside its gate (``kernels.fuse`` left the filter as predicted):
+        re-initialise after a consistent streak, else count it in the streak."""
+        if (self._streaks.of(kind) >= self.config.max_consecutive_rejections
+                and self._streaks.span(kind, t) >= self.config.min_reinit_time
+                and self._consistent_with_streak(kind, t, z, var)):
             log.warning("estimator: %s gated %d times in a row over %.2f s (d2=%.1f): re-initialised "
                         "from it", kind.value, self._streaks.of(kind) + 1, self._streaks.span(kind, t), d2)
-            filt.reinitialise_floats(kind, z, R)
-            outcome = Outcome.REINITIALISED
-        else:
-            log.debug("estimator: %s at t=%.3f gated (d2=%.1f)", kind.value, t, d2)
-            outcome = Outcome.GATED
-        self.last_innovation = (kind, d2, outcome)
-        rejected = outcome is Outcome.GATED
-        if rejected and self._streaks.of(kind) and not self._consistent_with_streak(kind, t, z, R):
-            self._streaks = self._streaks.restart(kind, t, z)  # a fix that tells of another state
-        elif rejected or self._streaks.of(kind):  # (a streak of 0 stays 0)
-            self._streaks = self._streaks.after(kind, rejected, t, z)
-        if not rejected:
+            two = settings.size == 2
+            kernels.reinitialise(self._S, settings.offset, settings.i, settings.j, settings.size, z[0],
+                                 z[1] if two else 0.0, var[0], 0.0, 0.0, var[1] if two else 0.0,
+                                 settings.wrap)
+            self.last_innovation = (kind, d2, Outcome.REINITIALISED)
+            if self._streaks.of(kind):
+                self._streaks = self._streaks.after(kind, False, t, z)
             self._last_update_t = t
-            if filt is self._kin:
-                self._check_kinematic_health()
-            else:
-                self._check_dynamic_health()
-        return outcome
+            code = kernels.health(self._S, self._C, settings.offset)
+            if code:
+                self._health_reset(settings, code)
+            return Outcome.REINITIALISED
+        log.debug("estimator: %s at t=%.3f gated (d2=%.1f)", kind.value, t, d2)
+        self.last_innovation = (kind, d2, Outcome.GATED)
+        if self._streaks.of(kind) and not self._consistent_with_streak(kind, t, z, var):
+            self._streaks = self._streaks.restart(kind, t, z)  # a fix that tells of another state
+        else:
+            self._streaks = self._streaks.after(kind, True, t, z)
+        return Outcome.GATED
 
-    def _consistent_with_streak(self, kind: MeasurementKind, t: float, z: Vector, R: Rows) -> bool:
+    def _health_reset(self, settings: _KindSettings, code: int) -> None:
+        """The updated filter's health code (``kernels.health``, not 0): log and count."""
+        if settings.kinematic:
+            self._kinematic_reset(code)
+        else:
+            self._dynamic_reset(code)
+
+    def _consistent_with_streak(self, kind: MeasurementKind, t: float, z: Vector, var: Vector) -> bool:
         """``z`` tells of the same state as the streak's last gated fix (gating.consistent)."""
         last = self._streaks.last.get(kind)
         if last is None:
             return True
         t0, z0 = last
-        return consistent(kind, z, z0, t - t0, [R[i][i] for i in range(len(z))])
+        return consistent(kind, z, z0, t - t0, var)
 
     def _input_floats_at(self, t: float) -> Vector:
         """The input in force at ``t``: the last one scheduled at or before it (else the first)."""
-        i = bisect_right(self._inputs, t, key=_start_time) - 1
-        return self._inputs[max(i, 0)][1]
+        return tuple(kernels.input_at(self._sched, self._n_inputs, t))
 
-    def _substeps(self, t0: float, t1: float) -> list[tuple[float, Vector]]:
-        """(h, tau) sub-steps covering [t0, t1]: split at input changes and at ``max_step``."""
-        inputs = self._inputs
-        if inputs[-1][0] <= t0:  # the common case: no input change after t0
-            span = t1 - t0
-            if span <= 0.0:
-                return []
-            n = max(1, math.ceil(span / self.config.max_step - 1e-9))
-            return [(span / n, inputs[-1][1])] * n
-        bounds = [t0] + [t_i for t_i, _ in self._inputs if t0 < t_i < t1] + [t1]
-        steps: list[tuple[float, Vector]] = []
-        for a, b in itertools.pairwise(bounds):
-            span = b - a
-            if span <= 0.0:
-                continue
-            n = max(1, math.ceil(span / self.config.max_step - 1e-9))
-            steps += [(span / n, self._input_floats_at(a))] * n
-        return steps
+    def _dynamic_reset(self, count: int) -> None:
+        """The kernels reset the EKF ``count`` times (``kernels.dyn_health``): log and count."""
+        for _ in range(count):
+            log.warning("estimator: velocity covariance/state broken at t=%s: EKF reset", self._t)
+        self._resets["dynamic"] += count
 
-    def _predict_to(self, t: float) -> None:
-        assert self._t is not None
-        dyn = self._dyn
-        thrust = self._thrust
-        for h, tau in self._substeps(self._t, t):
-            nu0 = dyn.mean_floats()
-            acting, thrust = self._acting(thrust, tau, h)
-            dyn.predict_floats(h, acting)
-            self._check_dynamic_health()  # before the KF takes its velocity
-            self._kin.predict_floats(h, nu0, *dyn.floats())
-        self._t = t
-        self._thrust = thrust if all_finite(thrust) else self._input_floats_at(t)
-        self._prune_inputs()
-        self._check_kinematic_health()
-
-    def _acting(self, thrust: Vector, command: Vector, h: float) -> tuple[Vector, Vector]:
-        """(the wrench to hold over a sub-step of ``h`` s, the wrench acting at its end), from the
-        wrench acting at its start and the command in force. Without a thruster lag both are the
-        command; with one (``thrust_time_constant`` T > 0) the thrusters follow the command as a
-        first-order lag, ``f(s) = c + (f0 - c) exp(-s / T)``, and the held wrench is its mean over
-        the sub-step, ``c + (f0 - c) T (1 - exp(-h / T)) / h``."""
-        lag = self._lag
-        if lag <= 0.0 or h <= 0.0:
-            return command, command
-        a = math.exp(-h / lag)
-        w = lag * (1.0 - a) / h
-        d0, d1, d2 = thrust[0] - command[0], thrust[1] - command[1], thrust[2] - command[2]
-        return ((command[0] + w * d0, command[1] + w * d1, command[2] + w * d2),
-                (command[0] + a * d0, command[1] + a * d1, command[2] + a * d2))
-
-    def _prune_inputs(self) -> None:
-        """Keep the input in force at the filter time and the ones scheduled after it."""
-        if self._t is None:
-            return
-        current = bisect_right(self._inputs, self._t, key=_start_time) - 1
-        if current > 0:
-            self._inputs = self._inputs[current:]
-
-    def _check_dynamic_health(self) -> None:
-        """Reset the EKF if its state or covariance is not finite / not positive definite."""
-        nu, P = self._dyn.floats()
-        if healthy_covariance(P) and all_finite(nu):
-            return
-        log.warning("estimator: velocity covariance/state broken at t=%s: EKF reset", self._t)
-        self._dyn.set_state(nu if all_finite(nu) else _ZERO3, np.diag(self.config.initial_velocity_variance))
-        self._resets["dynamic"] += 1
-
-    def _check_kinematic_health(self) -> None:
-        """Reset the KF if its covariance is broken; if its state is not finite, wait for new fixes."""
-        eta, P = self._kin.floats()
-        if healthy_covariance(P) and all_finite(eta):
-            return
+    def _kinematic_reset(self, code: int) -> None:
+        """The KF's health code (``kernels.kin_health``) 1 (covariance reset) or 2 (pose not
+        finite: wait for new fixes): log and count."""
         self._resets["kinematic"] += 1
-        c = self.config
-        if all_finite(eta):
+        if code == 1:
             log.warning("estimator: pose covariance broken at t=%s: KF reset", self._t)
-            self._kin.set_state(eta, np.diag([*c.position_variance, c.heading_variance]))
         else:
             log.warning("estimator: pose not finite at t=%s: waiting for new fixes", self._t)
             self._initialised = False
             self._pending = {}
+
+
+def _make_settings(kind: MeasurementKind, c: EstimatorConfig) -> _KindSettings:
+    components = (KINEMATIC_COMPONENTS if kind in KINEMATIC_KINDS else DYNAMIC_COMPONENTS)[kind]
+    kinematic = kind in KINEMATIC_KINDS
+    return _KindSettings(size=kind.size, variance=tuple(c.measurement_variance(kind).tolist()),
+                         gate=float(c.gate(kind)), kinematic=kinematic,
+                         offset=kernels.KIN if kinematic else kernels.DYN, i=components[0],
+                         j=components[1] if len(components) == 2 else -1, wrap=kinematic)
 
 
 __all__ = [

@@ -22,6 +22,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 from scipy.stats import chi2
 
+from autopilot.estimation import kernels
 from autopilot.estimation.measurements import MeasurementKind
 
 
@@ -35,19 +36,16 @@ def chi_square_threshold(probability: float, dof: int) -> float:
 def squared_distance(y: Sequence[float], S: Sequence[Sequence[float]]) -> float:
     """``y^T S^-1 y`` of a 1- or 2-component innovation ``y`` (floats) and its covariance rows ``S``.
 
-    Closed forms (the estimator's hot path); ``inf`` when ``S`` is not positive definite or the
-    result is not finite, so that a broken covariance never lets a measurement through the gate.
+    Closed forms (``estimation.kernels.squared_distance``, the estimator's hot path); ``inf`` when
+    ``S`` is not positive definite or the result is not finite, so that a broken covariance never
+    lets a measurement through the gate.
     """
     if len(y) == 1:
-        s11 = S[0][0]
-        d2 = y[0] * y[0] / s11 if s11 > 0 else math.inf
-    elif len(y) == 2:
-        (a, b), (c, d) = S
-        det = a * d - b * c
-        d2 = (d * y[0] * y[0] - (b + c) * y[0] * y[1] + a * y[1] * y[1]) / det if det > 0 else math.inf
-    else:
-        raise ValueError(f"squared_distance: 1 or 2 components, got {len(y)}")
-    return d2 if math.isfinite(d2) and d2 >= 0.0 else math.inf
+        return float(kernels.squared_distance(1, float(y[0]), 0.0, float(S[0][0]), 0.0, 0.0, 0.0))
+    if len(y) == 2:
+        return float(kernels.squared_distance(2, float(y[0]), float(y[1]), float(S[0][0]),
+                                              float(S[0][1]), float(S[1][0]), float(S[1][1])))
+    raise ValueError(f"squared_distance: 1 or 2 components, got {len(y)}")
 
 
 def mahalanobis_squared(innovation: ArrayLike, covariance: ArrayLike) -> float:

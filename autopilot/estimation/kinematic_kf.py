@@ -26,31 +26,22 @@ into two filters is the paper's.
 Measurements (linear): position ``[x, y]`` (m, NED) and heading ``psi`` (rad). The heading
 innovation is wrapped to [-pi, pi) and the heading state is kept in [-pi, pi) (``wrap_angle_float``).
 
-A filterpy ``KalmanFilter`` holds the state and covariance; the prediction and filterpy's
-Joseph-form update are evaluated on floats (``float_kalman.py``: the control loop's hot path),
-with ``F`` used in its structured form ``I + g e_psi^T``. The tests check them against
-filterpy's ``predict(u, B, F, Q)`` / ``update(z, R, H)`` to 1e-9.
+The prediction (``estimation.kernels.kf_predict``, with ``F`` used in its structured form
+``I + g e_psi^T``) and filterpy's Joseph-form update (``float_kalman.py``) are compiled kernels
+on the filter's block; a filterpy ``KalmanFilter`` stands for the filter, its ``x`` and ``P``
+over that block. The tests check them against filterpy's ``predict(u, B, F, Q)`` /
+``update(z, R, H)`` to 1e-9.
 """
 
 from __future__ import annotations
-
-import math
 
 import numpy as np
 from filterpy.kalman import KalmanFilter
 from numpy.typing import ArrayLike, NDArray
 
-from autopilot.estimation.float_kalman import (
-    FilterState,
-    LazyStateArrays,
-    LinearMeasurementFilter,
-    Rows,
-    Vector,
-    innovation,
-    symmetric,
-)
+from autopilot.estimation import kernels
+from autopilot.estimation.float_kalman import LazyStateArrays, LinearMeasurementFilter, Rows, Vector
 from autopilot.estimation.measurements import MeasurementKind
-from autopilot.vehicle.model import wrap_angle_float
 
 Array = NDArray[np.float64]
 
@@ -63,24 +54,13 @@ COMPONENTS: dict[MeasurementKind, tuple[int, ...]] = {
 KINEMATIC_KINDS = frozenset(COMPONENTS)
 
 
-def _midpoint(eta: Vector, nu0: Vector, nu1: Vector, h: float) -> tuple[float, ...]:
-    """``(u_m, v_m, r_m, cos psi_m, sin psi_m)`` of the midpoint step (nan if psi_m is not finite)."""
-    um = 0.5 * (nu0[0] + nu1[0])
-    vm = 0.5 * (nu0[1] + nu1[1])
-    rm = 0.5 * (nu0[2] + nu1[2])
-    psi_m = eta[2] + 0.5 * h * rm
-    if not math.isfinite(psi_m):  # math.cos would raise
-        return um, vm, rm, math.nan, math.nan
-    return um, vm, rm, math.cos(psi_m), math.sin(psi_m)
-
-
 def pose_step_floats(eta: Vector, nu0: Vector, nu1: Vector, h: float) -> Vector:
-    """The pose (NED) after ``h`` s with the body velocity going linearly from ``nu0`` to ``nu1``.
-
-    The midpoint step of the module doc (paper eq. 2 integrated), on floats.
-    """
-    um, vm, rm, c, s = _midpoint(eta, nu0, nu1, h)
-    return (eta[0] + h * (c * um - s * vm), eta[1] + h * (s * um + c * vm), eta[2] + h * rm)
+    """The pose (NED; m, m, rad, heading not wrapped) after ``h`` s with the body FRD velocity
+    going linearly from ``nu0`` to ``nu1``: the midpoint step of the module doc (paper eq. 2
+    integrated; ``kernels.pose_step``), on floats."""
+    return tuple(kernels.pose_step(float(eta[0]), float(eta[1]), float(eta[2]), float(nu0[0]),
+                                   float(nu0[1]), float(nu0[2]), float(nu1[0]), float(nu1[1]),
+                                   float(nu1[2]), float(h)))
 
 
 def pose_step(eta: ArrayLike, nu0: ArrayLike, nu1: ArrayLike, h: float) -> Array:
@@ -91,71 +71,43 @@ def pose_step(eta: ArrayLike, nu0: ArrayLike, nu1: ArrayLike, h: float) -> Array
 
 
 class _LazyKalmanFilter(LazyStateArrays, KalmanFilter):  # type: ignore[misc]
-    """filterpy's ``KalmanFilter`` holding the state as floats until its arrays are read."""
+    """filterpy's ``KalmanFilter`` with ``x`` and ``P`` over the filter's block."""
 
 
 class KinematicKF(LinearMeasurementFilter):
     """KF on the NED pose; ``process_variance`` = ``q_eta`` (m^2, m^2, rad^2) per ``period`` s.
 
-    The state and covariance live in a filterpy ``KalmanFilter``; the ``*_floats`` methods are
-    the estimator's hot path (plain floats in and out), the others take arrays.
+    The state and covariance live in ``buffer[offset:offset+12]`` (``float_kalman``; a block of
+    its own when None), the heading kept in [-pi, pi); the ``*_floats`` methods take and give
+    plain floats, the others arrays.
     """
 
     def __init__(self, process_variance: tuple[float, ...], period: float,
-                 velocity_error_correlation_time: float) -> None:
+                 velocity_error_correlation_time: float, buffer: Array | None = None,
+                 offset: int = 0) -> None:
         self._q_rate = tuple((np.asarray(process_variance, dtype=float) / period).tolist())
         self._tau_c = float(velocity_error_correlation_time)
-        self._f = _LazyKalmanFilter(dim_x=3, dim_z=2)
-        self._state = FilterState(self._f)
+        self._wrap = True
+        self._attach(_LazyKalmanFilter(dim_x=3, dim_z=2), buffer, offset)
         self.components = COMPONENTS
 
     def set_state(self, eta: ArrayLike, P: ArrayLike) -> None:
         """Set the NED pose ``eta`` (m, m, rad; heading wrapped) and its covariance ``P`` (3, 3)."""
-        x, y, psi = np.asarray(eta, dtype=float).reshape(3).tolist()
-        self._store((x, y, psi), tuple(map(tuple, np.asarray(P, dtype=float).reshape(3, 3).tolist())))
-
-    def _store(self, x: Vector, P: Rows) -> None:
-        """Store the state with its heading wrapped to [-pi, pi)."""
-        self._state.store((x[0], x[1], wrap_angle_float(x[2])), P)
+        super().set_state(eta, P)
 
     # ---- prediction ---------------------------------------------------------------------------
 
     def predict_floats(self, h: float, nu0: Vector, nu1: Vector, P_nu: Rows) -> None:
-        """Propagate over ``h`` s given the EKF velocity at both ends and its covariance ``P_nu``."""
-        eta, P = self._state.floats()
-        um, vm, rm, c, s = _midpoint(eta, nu0, nu1, h)
-        eta_next = (eta[0] + h * (c * um - s * vm), eta[1] + h * (s * um + c * vm), eta[2] + h * rm)
-        # F = I + g e_psi^T, g = (F[0, 2], F[1, 2], 0): F P F^T = P + g p^T + p g^T + p22 g g^T
-        # with p = P e_psi (P symmetric).
-        g0 = h * (-s * um - c * vm)
-        g1 = h * (c * um - s * vm)
-        (p00, p01, p02), (_, p11, p12), (_, _, p22) = P
-        # Q = diag(q_eta h / T0) + 2 tau_c h G P_nu G^T, G = J(psi_m) (rotation of u, v).
-        (a, b, d), (_, e, f), (_, _, i) = P_nu
-        cs, cc, ss = c * s, c * c, s * s
-        w = 2.0 * self._tau_c * h
-        q = self._q_rate
-        self._store(eta_next, symmetric(
-            p00 + 2.0 * g0 * p02 + g0 * g0 * p22 + q[0] * h + w * (cc * a - 2.0 * cs * b + ss * e),
-            p01 + g0 * p12 + g1 * p02 + g0 * g1 * p22 + w * (cs * (a - e) + (cc - ss) * b),
-            p02 + g0 * p22 + w * (c * d - s * f),
-            p11 + 2.0 * g1 * p12 + g1 * g1 * p22 + q[1] * h + w * (ss * a + 2.0 * cs * b + cc * e),
-            p12 + g1 * p22 + w * (s * d + c * f),
-            p22 + q[2] * h + w * i,
-        ))
+        """Propagate over ``h`` s given the EKF velocity at both ends and its covariance ``P_nu``
+        (``kernels.kf_predict``)."""
+        Pn = np.asarray(P_nu, dtype=float).reshape(9)
+        q0, q1, q2 = self._q_rate
+        kernels.kf_predict(self._buf, self._off, Pn, 0, q0, q1, q2, self._tau_c, float(h),
+                           float(nu0[0]), float(nu0[1]), float(nu0[2]),
+                           float(nu1[0]), float(nu1[1]), float(nu1[2]))
 
     def predict(self, h: float, nu0: ArrayLike, nu1: ArrayLike, P_nu: ArrayLike) -> None:
         """``predict_floats`` with array-like velocities (3,) and covariance (3, 3)."""
         self.predict_floats(h, tuple(np.asarray(nu0, dtype=float).reshape(3).tolist()),
                             tuple(np.asarray(nu1, dtype=float).reshape(3).tolist()),
                             tuple(map(tuple, np.asarray(P_nu, dtype=float).reshape(3, 3).tolist())))
-
-    # ---- measurements -------------------------------------------------------------------------
-
-    def innovation_floats(self, kind: MeasurementKind, z: Vector, R: Rows) -> tuple[Vector, Rows]:
-        """(y, S) of a position or heading measurement; the heading innovation wrapped to [-pi, pi)."""
-        x, P = self._state.floats()
-        y, S = innovation(x, P, COMPONENTS[kind], z, R)
-        if kind is MeasurementKind.HEADING:
-            y = (wrap_angle_float(y[0]),)
-        return y, S

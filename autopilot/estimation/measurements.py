@@ -39,7 +39,7 @@ class MeasurementKind(enum.Enum):
         return 2 if self in (MeasurementKind.POSITION, MeasurementKind.BODY_VELOCITY) else 1
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, init=False)
 class Measurement:
     """One time-stamped measurement: ``t`` (s, vehicle clock), ``value`` and optional per-component
     ``variance`` in the SI units and frame of its ``kind`` (module doc), ``source`` a free label."""
@@ -49,6 +49,13 @@ class Measurement:
     value: NDArray[np.float64]
     variance: NDArray[np.float64] | None = None
     source: str = ""
+
+    def __init__(self, kind: MeasurementKind, t: float, value: NDArray[np.float64],
+                 variance: NDArray[np.float64] | None = None, source: str = "") -> None:
+        # What the generated frozen __init__ does (one object.__setattr__ per field), at half the
+        # cost: several measurements are built per control cycle. Still frozen afterwards.
+        d = self.__dict__
+        d["kind"], d["t"], d["value"], d["variance"], d["source"] = kind, t, value, variance, source
 
     @staticmethod
     def of(kind: MeasurementKind, t: float, *value: float, variance: tuple[float, ...] | None = None,

@@ -11,6 +11,9 @@ ahead of the filter time (once per control cycle), ``add`` of one accepted measu
 after the previous one (predict both filters + gate + update; ~900 a second in SITL at 5x real
 time), ``set_input`` (once per cycle). ``paper_uuv`` is the paper's decoupled model, ``bluerov2``
 the coupled model the service flies by default.
+
+The step case's truth (the pose in steady motion, the measurement values) is made on floats, so
+that its time is the estimator's and the four ``Measurement`` objects a caller builds.
 """
 
 from __future__ import annotations
@@ -41,22 +44,23 @@ def _steady(vehicle: str) -> StateEstimator:
 
 
 def _estimator_step() -> Callable[[], object]:
-    from autopilot.estimation.kinematic_kf import pose_step
-    from autopilot.vehicle.model import wrap_angle
+    from autopilot.estimation.kinematic_kf import pose_step_floats
+    from autopilot.vehicle.model import wrap_angle_float
 
     est = _steady("paper_uuv")
-    nu = MOVING
-    truth: dict[str, Any] = {"k": 0, "eta": np.zeros(3)}
+    nu = tuple(MOVING.tolist())
+    uv, r = MOVING[:2].copy(), MOVING[2:].copy()
+    truth: dict[str, Any] = {"k": 0, "eta": (0.0, 0.0, 0.0)}
 
     def step() -> None:
         truth["k"] += 1
         t = truth["k"] * DT
-        eta = pose_step(truth["eta"], nu, nu, DT)
+        eta = pose_step_floats(truth["eta"], nu, nu, DT)
         truth["eta"] = eta
-        est.add(Measurement(K.POSITION, t, eta[:2]))
-        est.add(Measurement(K.HEADING, t, wrap_angle(eta[2:])))
-        est.add(Measurement(K.BODY_VELOCITY, t, nu[:2]))
-        est.add(Measurement(K.YAW_RATE, t, nu[2:]))
+        est.add(Measurement(K.POSITION, t, np.array(eta[:2])))
+        est.add(Measurement(K.HEADING, t, np.array((wrap_angle_float(eta[2]),))))
+        est.add(Measurement(K.BODY_VELOCITY, t, uv))
+        est.add(Measurement(K.YAW_RATE, t, r))
 
     return step
 
