@@ -226,14 +226,13 @@ def test_inputs_not_mutated_batch_shape_fixed_and_bad_gains_rejected():
 @pytest.mark.parametrize("source", ["estimate", "model", "filtered"])
 @pytest.mark.parametrize("anti_windup", ["conditional", "off"])
 @pytest.mark.parametrize("model", [PAPER, BLUEROV], ids=["decoupled", "coupled"])
-def test_one_vehicle_float_path_equals_the_array_form(kind, source, anti_windup, model):
-    """One vehicle steps on Python floats (``_compute_floats``), a batch on arrays: the same
-    equations, so a vehicle alone and the same vehicle as a batch of one give the same numbers
-    (every internal too), through engage, saturation shortfalls and the estimator's nu_dot."""
+def test_one_vehicle_equals_a_batch_of_one(kind, source, anti_windup, model):
+    """One vehicle (shape (3,)) and the same vehicle as a batch of one ((1, 3)) run the same
+    kernel: the same numbers (every internal too), through engage, saturation shortfalls and the
+    estimator's nu_dot."""
     rng = np.random.default_rng(7)
     single = make(kind, model, accel_source=source, anti_windup=anti_windup)
     batch = make(kind, model, accel_source=source, anti_windup=anti_windup)
-    assert single._float_model is not None
     achieved = None
     for k in range(200):
         nu, vc, vc_dot = rng.normal(scale=0.5, size=(3, 3))
@@ -246,10 +245,10 @@ def test_one_vehicle_float_path_equals_the_array_form(kind, source, anti_windup,
         tau_n, int_n = batch.step(Estimate(np.zeros((1, 3)), nu[None], None if acc is None else acc[None]),
                                   command(vc[None], vc_dot[None]), DT,
                                   None if achieved is None else achieved[None])
-        assert type(single._state).__name__ == "_FloatState"  # the float path ran
-        np.testing.assert_allclose(tau_1, tau_n[0], rtol=1e-12, atol=1e-12)
+        assert tau_1.shape == (3,) and tau_n.shape == (1, 3)
+        np.testing.assert_array_equal(tau_1, tau_n[0])
         assert int_1.keys() == int_n.keys()
         for key in int_1:
-            np.testing.assert_allclose(int_1[key], int_n[key][0], rtol=1e-12, atol=1e-12, err_msg=key)
+            np.testing.assert_array_equal(int_1[key], int_n[key][0], err_msg=key)
         # a shortfall on some axes now and then (anti-windup), else the command achieved
         achieved = tau_1 * np.where(rng.random(3) < 0.3, 0.5, 1.0) if k % 3 else None

@@ -61,7 +61,7 @@ def test_exact_step_matches_a_fine_integration_of_the_ode():
         k2 = shunting_rate(L + 0.5 * h / n * k1, e, A, B, D)
         k3 = shunting_rate(L + 0.5 * h / n * k2, e, A, B, D)
         k4 = shunting_rate(L + h / n * k3, e, A, B, D)
-        L = L + h / n / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        L = float(L + h / n / 6 * (k1 + 2 * k2 + 2 * k3 + k4))
     assert abs(shunting_step(L0, e, A, B, D, h) - L) < 1e-12
 
 
@@ -87,10 +87,12 @@ def _plain_step(L, e, A, B, D, h):
     return np.clip(L_star + (L - L_star) * np.exp(-a * h), -D, B)
 
 
-def test_array_and_float_forms_equal_the_plain_formula():
-    """shunting_step (in-place buffers) and the float forms of the step and the rate give the
-    values of the plain formula, for a batch, one vehicle, zero errors and engage (L = 0)."""
-    from autopilot.control.shunting import shunting_rate_floats, shunting_step_floats
+def test_array_forms_equal_the_plain_formula_and_the_scalar_kernels():
+    """shunting_step, shunting_rate and shunting_equilibrium (the scalar kernels looped over the
+    broadcast) give the plain numpy formula's values, for a batch, zero errors and engage (L = 0):
+    the rate and the fixed point to the last bit, the step to 1e-15 (numpy's SIMD exp may round
+    1 ulp away from math.exp, which the kernels use), and each element is the scalar kernel's."""
+    from autopilot.control.shunting import shunting_derivative, shunting_exact, shunting_fixed_point
 
     rng = np.random.default_rng(5)
     A, B, D = rng.uniform(0.1, 5.0, size=(3, 3))
@@ -98,14 +100,39 @@ def test_array_and_float_forms_equal_the_plain_formula():
     e[::7] = 0.0
     L = rng.uniform(-1.0, 1.0, size=(500, 3)) * np.minimum(B, D)
     for h in (0.0, 0.01, 0.3, 10.0):
-        np.testing.assert_array_equal(shunting_step(L, e, A, B, D, h), _plain_step(L, e, A, B, D, h))
-        np.testing.assert_array_equal(shunting_step(0.0, e, A, B, D, h), _plain_step(0.0, e, A, B, D, h))
-        for Li, ei in zip(L[:60], e[:60], strict=True):
-            args = (tuple(ei.tolist()), tuple(A.tolist()), tuple(B.tolist()), tuple(D.tolist()))
-            np.testing.assert_array_equal(shunting_step_floats(tuple(Li.tolist()), *args, h),
-                                          _plain_step(Li, ei, A, B, D, h))
-            np.testing.assert_array_equal(shunting_step_floats(None, *args, h),
-                                          _plain_step(0.0, ei, A, B, D, h))
-            np.testing.assert_array_equal(shunting_rate_floats(tuple(Li.tolist()), *args),
-                                          shunting_rate(Li, ei, A, B, D))
+        np.testing.assert_allclose(shunting_step(L, e, A, B, D, h), _plain_step(L, e, A, B, D, h),
+                                   rtol=1e-15, atol=1e-15)
+        np.testing.assert_allclose(shunting_step(0.0, e, A, B, D, h), _plain_step(0.0, e, A, B, D, h),
+                                   rtol=1e-15, atol=1e-15)
+        step = shunting_step(L, e, A, B, D, h)
+        for (i, j) in [(i, j) for i in range(60) for j in range(3)]:
+            assert step[i, j] == shunting_exact(L[i, j], e[i, j], A[j], B[j], D[j], h)
+    f, g = np.maximum(e, 0.0), np.maximum(-e, 0.0)
+    np.testing.assert_array_equal(shunting_rate(L, e, A, B, D), -A * L + (B - L) * f - (D + L) * g)
+    np.testing.assert_array_equal(shunting_equilibrium(e, A, B, D), (B * f - D * g) / (A + f + g))
+    assert shunting_rate(L[0, 0], e[0, 0], A[0], B[0], D[0]) == shunting_derivative(
+        L[0, 0], e[0, 0], A[0], B[0], D[0])
+    assert shunting_equilibrium(e[1, 1], A[1], B[1], D[1]) == shunting_fixed_point(e[1, 1], A[1], B[1], D[1])
     assert isinstance(shunting_step(0.0, 0.5, 1.0, 2.0, 3.0, 0.1), float)  # scalars in, a scalar out
+    # read-only and non-contiguous inputs are fine, and never modified
+    ro = L.copy()
+    ro.setflags(write=False)
+    np.testing.assert_array_equal(shunting_step(ro[:, ::2], e[:, ::2], A[::2], B[::2], D[::2], 0.1),
+                                  step_ref := shunting_step(L[:, ::2].copy(), e[:, ::2].copy(),
+                                                            A[::2], B[::2], D[::2], 0.1))
+    assert step_ref.shape == (500, 2)
+
+
+def test_compiled_scalar_kernels_equal_their_plain_python():
+    """The compiled kernels (autopilot/jit.py) and their plain-Python source: the same values."""
+    from autopilot.control.shunting import shunting_derivative, shunting_exact, shunting_fixed_point
+    from autopilot.jit import plain
+
+    rng = np.random.default_rng(11)
+    for _ in range(2000):
+        L, e = rng.uniform(-2.0, 2.0), rng.normal(scale=10.0) * (rng.random() < 0.9)
+        A, B, D = rng.uniform(0.01, 10.0, size=3)
+        h = rng.choice([0.0, 0.01, rng.uniform(0.0, 20.0)])
+        assert shunting_exact(L, e, A, B, D, h) == plain(shunting_exact)(L, e, A, B, D, h)
+        assert shunting_derivative(L, e, A, B, D) == plain(shunting_derivative)(L, e, A, B, D)
+        assert shunting_fixed_point(e, A, B, D) == plain(shunting_fixed_point)(e, A, B, D)

@@ -7,7 +7,7 @@ docs/control-law.md says where that fails) body z is NED z, so z_dot = w.
 
 Kinematic law (bioinspired backstepping in heave, :class:`HeaveKinematic`): with the depth error
 ``e_z = z_r - z`` driving a shunting neuron ``L_z`` (eq. 7, stepped exactly by
-``autopilot.control.shunting.shunting_step``, bounded in (-D_z, B_z)),
+``autopilot.control.shunting.shunting_exact``, bounded in (-D_z, B_z)),
 
     w_c = z_r_dot + k_z L_z                                        (H2)
     w_c_dot = z_r_ddot + k_z L_z_dot,  L_z_dot from the ODE at (L_z, e_z)  (H3)
@@ -53,7 +53,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from autopilot.config import ConfigError, Section, load_yaml
-from autopilot.control.shunting import shunting_rate, shunting_step
+from autopilot.control.shunting import shunting_derivative, shunting_exact
 from autopilot.state import DepthReference, HeaveCommand, NonFiniteInputError
 
 ANTI_WINDUP_MODES = ("conditional", "off")
@@ -185,8 +185,8 @@ class HeaveKinematic:
     def compute(self, z: float, ref: DepthReference, dt: float) -> HeaveKinematicOutput:
         """The step without touching state (``commit`` stores ``L_z``)."""
         e = ref.z - z
-        L = float(shunting_step(self.L, e, self.A, self.B, self.D, dt))
-        L_dot = float(shunting_rate(L, e, self.A, self.B, self.D))
+        L = shunting_exact(self.L, e, self.A, self.B, self.D, dt)
+        L_dot = shunting_derivative(L, e, self.A, self.B, self.D)
         return HeaveKinematicOutput(ref.z_dot + self.k_z * L, ref.z_ddot + self.k_z * L_dot, e, L)
 
     def commit(self, out: HeaveKinematicOutput) -> None:
@@ -242,7 +242,7 @@ class HeaveSlidingMode:
         S = e_dot + 2.0 * G * e + G * G * integral
         Z_eq = (self.model.mass * (kin.w_c_dot + self.k_s * e_dot / (2.0 * G) + 0.5 * G * e)
                 + self.model.hydrostatic_and_damping(w))
-        L = float(shunting_step(self.L, S, self.A, self.B, self.D, dt))
+        L = shunting_exact(self.L, S, self.A, self.B, self.D, dt)
         elapsed = self.elapsed + dt
         raw = Z_eq + L
         Z = raw * (1.0 - math.exp(-elapsed / self.sigma)) if self.sigma > 0.0 else raw

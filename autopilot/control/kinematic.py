@@ -21,8 +21,12 @@ Equation numbers are the paper's LaTeX labels (docs/control-law.md, equation num
 - ``"filtered"``: a first-order low-pass of the difference of successive V_c (time constant
   ``vc_dot_time_constant``, s); 0 on the first step after reset.
 
-Every array may carry leading batch axes; state (L, filter memory) is per vehicle and is shaped
-lazily by the first step after ``reset()``.
+Every array may carry leading batch axes (any number; the arrays broadcast as numpy's do, e.g. one
+reference for a whole batch); state (L, filter memory) is per vehicle and is shaped lazily by the
+first step after ``reset()``. The equations are written once, in the compiled kernel
+autopilot/control/law_kernels.py (``kinematic_step``; the hybrid controller's ``hybrid_step``
+runs the same code); this module validates, shapes the inputs and hands out views of the
+kernel's output block.
 """
 
 from __future__ import annotations
@@ -30,11 +34,11 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
+from autopilot.control import law_kernels as lk
 from autopilot.control._checks import (
     check_batch_shape,
     check_dt,
@@ -43,51 +47,11 @@ from autopilot.control._checks import (
     positive_number,
     positive_vector,
 )
-from autopilot.control.shunting import (
-    shunting_rate,
-    shunting_rate_floats,
-    shunting_step,
-    shunting_step_floats,
-)
 from autopilot.state import Estimate, Reference
-from autopilot.vehicle.model import wrap_angle, wrap_angle_float
 
 Array = NDArray[np.float64]
 
 VC_DOT_SOURCES = ("analytic", "filtered")
-
-
-def _parts_single(a: Array) -> list[float]:
-    parts: list[float] = a.tolist()
-    return parts
-
-
-def _parts_batch(a: Array) -> tuple[Array, Array, Array]:
-    return a[..., 0], a[..., 1], a[..., 2]
-
-
-def _vec_single(a: float, b: float, c: float) -> Array:
-    return np.array((a, b, c))
-
-
-def _vec_batch(a: Array, b: Array, c: Array) -> Array:
-    # Filled in place: ~7x cheaper than np.stack(np.broadcast_arrays(...)), the same values.
-    shape = np.shape(a)
-    if np.shape(b) != shape or np.shape(c) != shape:
-        shape = np.broadcast_shapes(shape, np.shape(b), np.shape(c))
-    out = np.empty((*shape, 3))
-    out[..., 0] = a
-    out[..., 1] = b
-    out[..., 2] = c
-    return out
-
-
-# (cos, sin, wrap, parts, vec) for one vehicle (floats, math) and for a batch (numpy). To the
-# checker the components are Any (float or array) and the vectors arrays: one formula, both kinds.
-_Ops = tuple[Callable[[Any], Any], Callable[[Any], Any], Callable[[Any], Any],
-             Callable[[Array], Any], Callable[..., Array]]
-_SINGLE_OPS: _Ops = (math.cos, math.sin, wrap_angle_float, _parts_single, _vec_single)
-_BATCH_OPS: _Ops = (np.cos, np.sin, wrap_angle, _parts_batch, _vec_batch)
 
 
 @dataclass(frozen=True)
@@ -101,15 +65,16 @@ class KinematicOutput:
     internals: dict[str, Array] = field(default_factory=dict)
 
 
-@dataclass(frozen=True)
-class _FilterState:
-    previous_vc: Array
-    vc_dot: Array
-
-
-# (V_c, dt, nu, eta_r_ddot, q, e, law terms, reference terms, parts, vec) -> (V_c_dot, filter state)
-_VcDotStrategy = Callable[[Array, float, Array, Array, Array, Array, tuple[Any, ...], tuple[Any, ...],
-                           Callable[..., Any], Callable[..., Array]], tuple[Array, _FilterState | None]]
+def kernel_block(lead: tuple[int, ...]) -> tuple[Array, Array, int]:
+    """A fresh output block for the batch shape ``lead``: ``(block, kernel_view, N)`` with block
+    (ROWS, *lead, 3), its (ROWS N, 3) view for the kernels (law_kernels' layout) and N the
+    number of vehicles."""
+    if not lead:
+        block = np.empty((lk.ROWS, 3))
+        return block, block, 1
+    block = np.empty((lk.ROWS, *lead, 3))
+    n = math.prod(lead)
+    return block, block.reshape(lk.ROWS * n, 3), n
 
 
 class Backstepping:
@@ -121,14 +86,44 @@ class Backstepping:
     """
 
     name = "backstepping"
+    _internal_rows: tuple[tuple[str, int], ...] = (("e_ned", lk.E_NED),)
 
     def __init__(self, k_a: float, k_b: float, *, vc_dot_source: str,
                  vc_dot_time_constant: float) -> None:
-        self.k_a = positive_number("k_a", k_a)
-        self.k_b = positive_number("k_b", k_b)
-        self.vc_dot_source = vc_dot_source    # validated and resolved by the property setter
-        self.vc_dot_time_constant = positive_number("vc_dot_time_constant", vc_dot_time_constant)
+        self._kp = np.zeros(lk.N_KP)
+        self.k_a = k_a
+        self.k_b = k_b
+        self.vc_dot_source = vc_dot_source    # validated by the property setter
+        self.vc_dot_time_constant = vc_dot_time_constant
         self.reset()
+
+    # -- gains and options: validated, and written to the kernel's parameters -------------------
+    @property
+    def k_a(self) -> float:
+        """Position gain (1/s)."""
+        return float(self._kp[lk.KP_KA])
+
+    @k_a.setter
+    def k_a(self, value: float) -> None:
+        self._kp[lk.KP_KA] = positive_number("k_a", value)
+
+    @property
+    def k_b(self) -> float:
+        """Heading gain (1/s)."""
+        return float(self._kp[lk.KP_KB])
+
+    @k_b.setter
+    def k_b(self, value: float) -> None:
+        self._kp[lk.KP_KB] = positive_number("k_b", value)
+
+    @property
+    def vc_dot_time_constant(self) -> float:
+        """Time constant (s) of the ``"filtered"`` V_c_dot."""
+        return float(self._kp[lk.KP_TC])
+
+    @vc_dot_time_constant.setter
+    def vc_dot_time_constant(self, value: float) -> None:
+        self._kp[lk.KP_TC] = positive_number("vc_dot_time_constant", value)
 
     @property
     def vc_dot_source(self) -> str:
@@ -137,22 +132,31 @@ class Backstepping:
 
     @vc_dot_source.setter
     def vc_dot_source(self, source: str) -> None:
-        strategies: dict[str, _VcDotStrategy] = {"analytic": self._vc_dot_analytic,
-                                                 "filtered": self._vc_dot_filtered}
         if source not in VC_DOT_SOURCES:  # a tuple: an unhashable value gets this error too
             raise ValueError(f"vc_dot_source must be one of {', '.join(VC_DOT_SOURCES)}; got {source!r}")
         self._vc_dot_source = source
-        self._vc_dot = strategies[source]
+        self._kp[lk.KP_FILTERED] = 1.0 if source == "filtered" else 0.0
 
     # -- state -------------------------------------------------------------------------------
     def reset(self) -> None:
         """Back to the state of a fresh object: the next step starts from engage."""
         self._shape: tuple[int, ...] | None = None
-        self._filter: _FilterState | None = None
-        self._reset_q()
+        self._state: Array | None = None  # (3 N, 3): L, previous V_c, filtered V_c_dot
+        self._has_filter = False
 
-    def _reset_q(self) -> None:
-        pass
+    def _old_state(self, n: int) -> Array:
+        """The state the kernel reads (zeros at engage: L = 0, no filter memory)."""
+        return np.zeros((lk.N_KIN_STATE * n, 3)) if self._state is None else self._state
+
+    def _flags(self) -> int:
+        return lk.F_FILTER if self._has_filter else 0
+
+    def _commit(self, shape: tuple[int, ...], kernel_block: Array, n: int) -> None:
+        """Keep the state the kernel wrote into ``kernel_block`` of ``n`` vehicles (rows never
+        handed out)."""
+        self._shape = shape
+        self._state = kernel_block[lk.KIN_STATE * n:(lk.KIN_STATE + lk.N_KIN_STATE) * n]
+        self._has_filter = self._has_filter or self._vc_dot_source == "filtered"
 
     # -- the law -----------------------------------------------------------------------------
     def step(self, estimate: Estimate, reference: Reference, dt: float) -> KinematicOutput:
@@ -169,101 +173,26 @@ class Backstepping:
     def compute(self, estimate: Estimate, reference: Reference, dt: float
                 ) -> tuple[KinematicOutput, Callable[[], None]]:
         """The step without input checks and without touching state: returns ``(output, commit)``
-        where ``commit()`` stores the new state. Used by the hybrid controller so that a failure
-        of the inner loop leaves both loops unchanged."""
-        eta = np.asarray(estimate.eta, dtype=float)
-        nu = np.asarray(estimate.nu, dtype=float)
-        eta_r = np.asarray(reference.eta, dtype=float)
-        eta_r_dot = np.asarray(reference.eta_dot, dtype=float)
-        eta_r_ddot = np.asarray(reference.eta_ddot, dtype=float)
-
-        single = eta.ndim == eta_r.ndim == nu.ndim == eta_r_dot.ndim == eta_r_ddot.ndim == 1
-        # One vehicle: Python floats and math are ~10x cheaper than 0-d numpy arrays; a batch
-        # uses numpy. The formulas below are written once and work on both.
-        cos, sin, wrap, parts, vec = _SINGLE_OPS if single else _BATCH_OPS
-        x, y, psi = parts(eta)
-        x_r, y_r, psi_r = parts(eta_r)
-        e_psi = wrap(psi_r - psi)
-        e = vec(x_r - x, y_r - y, e_psi)
-        check_batch_shape(self.name, self._shape, e.shape)
-
-        q, q_state = self._q(e, dt)
-
-        c, s = cos(psi), sin(psi)
-        ce, se = cos(e_psi), sin(e_psi)
-        cr, sr = cos(psi_r), sin(psi_r)
-        xd, yd, r_r = parts(eta_r_dot)
-        u_r = cr * xd + sr * yd
-        v_r = -sr * xd + cr * yd
-        q1, q2, q3 = parts(q)
-        k_a, k_b = self.k_a, self.k_b
-        ref_u = u_r * ce - v_r * se
-        ref_v = u_r * se + v_r * ce
-        vc = vec(k_a * (q1 * c + q2 * s) + ref_u,
-                 k_a * (-q1 * s + q2 * c) + ref_v,
-                 r_r + k_b * q3)
-
-        vc_dot, filt = self._vc_dot(vc, dt, nu, eta_r_ddot, q, e, (q1, q2, c, s, ce, se, cr, sr),
-                                    (xd, yd, r_r, u_r, v_r, ref_u, ref_v), parts, vec)
-
-        internals = {"e_ned": e}
-        if q_state is not None:
-            internals["L_kin"] = q_state
-        shape = e.shape
+        where ``commit()`` stores the new state. The law is ``law_kernels.kinematic_step``."""
+        prepared = lk.flat_inputs((estimate.eta, estimate.nu, reference.eta, reference.eta_dot,
+                                   reference.eta_ddot))
+        if prepared is None:  # a vector without a trailing axis of 3: the checks name it
+            check_estimate(estimate, with_acceleration=False)
+            check_reference(reference)
+            raise ValueError("the estimate and the reference must have a trailing axis of 3")
+        lead, (eta, nu, r_eta, r_dot, r_ddot) = prepared
+        shape = (*lead, 3)
+        check_batch_shape(self.name, self._shape, shape)
+        block, kblock, n = kernel_block(lead)
+        lk.call(lk.kinematic_step, (self._kp, eta, nu, r_eta, r_dot, r_ddot, self._flags(),
+                                    float(dt), self._old_state(n), kblock))
+        output = KinematicOutput(block[lk.VC], block[lk.VC_DOT],
+                                 {key: block[row] for key, row in self._internal_rows})
 
         def commit() -> None:
-            self._shape = shape
-            self._filter = filt
-            self._commit_q(q_state)
+            self._commit(shape, kblock, n)
 
-        return KinematicOutput(vc, vc_dot, internals), commit
-
-    # -- V_c_dot by vc_dot_source: (V_c_dot, the filter state to commit) -------------------------
-    def _vc_dot_analytic(self, vc: Array, dt: float, nu: Array, eta_r_ddot: Array, q: Array, e: Array,
-                         law_terms: tuple[Any, ...], ref_terms: tuple[Any, ...], parts: Callable[..., Any],
-                         vec: Callable[..., Array]) -> tuple[Array, _FilterState | None]:
-        """The chain rule of the law: ``law_terms`` = (q1, q2, then cos/sin of psi, e_psi and psi_r),
-        ``ref_terms`` = (x_r_dot, y_r_dot, r_r, u_r, v_r, and R(e_psi) V_r = ref_u, ref_v)."""
-        q1, q2, c, s, ce, se, cr, sr = law_terms
-        xd, yd, r_r, u_r, v_r, ref_u, ref_v = ref_terms
-        k_a, k_b = self.k_a, self.k_b
-        u, v, r = parts(nu)
-        q1d, q2d, q3d = parts(self._q_dot(q, e, vec(xd - (c * u - s * v), yd - (s * u + c * v),
-                                                    r_r - r)))
-        xdd, ydd, psi_r_ddot = parts(eta_r_ddot)
-        u_r_dot = cr * xdd + sr * ydd + r_r * v_r
-        v_r_dot = -sr * xdd + cr * ydd - r_r * u_r
-        e_psi_dot = r_r - r
-        vc_dot = vec(
-            k_a * (q1d * c + q2d * s + r * (-q1 * s + q2 * c))
-            + u_r_dot * ce - v_r_dot * se - e_psi_dot * ref_v,
-            k_a * (-q1d * s + q2d * c - r * (q1 * c + q2 * s))
-            + u_r_dot * se + v_r_dot * ce + e_psi_dot * ref_u,
-            psi_r_ddot + k_b * q3d)
-        return vc_dot, self._filter
-
-    def _vc_dot_filtered(self, vc: Array, dt: float, nu: Array, eta_r_ddot: Array, q: Array, e: Array,
-                         law_terms: tuple[Any, ...], ref_terms: tuple[Any, ...], parts: Callable[..., Any],
-                         vec: Callable[..., Array]) -> tuple[Array, _FilterState | None]:
-        """First-order low-pass of the difference of successive V_c; 0 on the first step."""
-        filt = self._filter
-        if filt is None:
-            vc_dot = np.zeros_like(vc)
-        else:
-            alpha = dt / (self.vc_dot_time_constant + dt)
-            vc_dot = filt.vc_dot + alpha * ((vc - filt.previous_vc) / dt - filt.vc_dot)
-        return vc_dot, _FilterState(vc.copy(), vc_dot.copy())
-
-    # -- what q is -----------------------------------------------------------------------------
-    def _q(self, e: Array, dt: float) -> tuple[Array, Array | None]:
-        raise NotImplementedError
-
-    def _q_dot(self, q: Array, e: Array, e_dot: Array) -> Array:
-        """dq/dt given the error e and its rate e_dot (NED; from the estimated velocity)."""
-        raise NotImplementedError
-
-    def _commit_q(self, q_state: Array | None) -> None:
-        pass
+        return output, commit
 
 
 class ConventionalBackstepping(Backstepping):
@@ -272,13 +201,6 @@ class ConventionalBackstepping(Backstepping):
 
     name = "CB"
 
-    def _q(self, e: Array, dt: float) -> tuple[Array, Array | None]:
-        return e, None
-
-    def _q_dot(self, q: Array, e: Array, e_dot: Array) -> Array:
-        """e_dot = eta_r_dot - J(psi) nu, with nu the estimated body velocity."""
-        return e_dot
-
 
 class BioinspiredBackstepping(Backstepping):
     """BB, paper eq. 11 (docs/control-law.md): q = L, shunting outputs (eq. 7) driven by the NED
@@ -286,39 +208,22 @@ class BioinspiredBackstepping(Backstepping):
     k_b B_3 in yaw whatever the initial error: no speed jump at engage.
 
     Each step advances L exactly over ``dt`` with the *current* error held (docs/control-law.md,
-    exact step), then uses the new L. ``A`` (1/s) is the passive decay rate, ``B``, ``D`` the upper and
+    exact step), then uses the new L; the analytic V_c_dot takes L_dot from the ODE at the new L
+    and the current error. ``A`` (1/s) is the passive decay rate, ``B``, ``D`` the upper and
     lower bounds (dimensionless, as the errors they are driven by are in m and rad).
     """
 
     name = "BB"
+    _internal_rows = (("e_ned", lk.E_NED), ("L_kin", lk.L_KIN))
 
     def __init__(self, k_a: float, k_b: float, A: object, B: object, D: object, *,
                  vc_dot_source: str, vc_dot_time_constant: float) -> None:
         self.A = positive_vector("A", A)
         self.B = positive_vector("B", B)
         self.D = positive_vector("D", D)
-        self._abd_f = (tuple(self.A.tolist()), tuple(self.B.tolist()), tuple(self.D.tolist()))
         super().__init__(k_a, k_b, vc_dot_source=vc_dot_source,
                          vc_dot_time_constant=vc_dot_time_constant)
-
-    def _reset_q(self) -> None:
-        self._L: Array | None = None
-
-    def _q(self, e: Array, dt: float) -> tuple[Array, Array | None]:
-        if e.ndim == 1:  # one vehicle: the float form of the same step (equal values)
-            L_f = shunting_step_floats(None if self._L is None else tuple(self._L.tolist()),
-                                       tuple(e.tolist()), *self._abd_f, dt)
-            L1 = np.array(L_f)
-            return L1, L1
-        L0 = 0.0 if self._L is None else self._L
-        L = shunting_step(L0, e, self.A, self.B, self.D, dt)
-        return L, L
-
-    def _q_dot(self, q: Array, e: Array, e_dot: Array) -> Array:
-        """L_dot from the shunting ODE (eq. 7) at the new L and the current error."""
-        if q.ndim == 1 and e.ndim == 1:
-            return np.array(shunting_rate_floats(tuple(q.tolist()), tuple(e.tolist()), *self._abd_f))
-        return shunting_rate(q, e, self.A, self.B, self.D)
-
-    def _commit_q(self, q_state: Array | None) -> None:
-        self._L = None if q_state is None else q_state.copy()  # own copy: L_kin is handed out
+        self._kp[lk.KP_BIO] = 1.0
+        self._kp[lk.KP_A:lk.KP_A + 3] = self.A
+        self._kp[lk.KP_B:lk.KP_B + 3] = self.B
+        self._kp[lk.KP_D:lk.KP_D + 3] = self.D

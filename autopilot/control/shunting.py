@@ -2,102 +2,121 @@
 
     L_dot = -A L + (B - L) f(e) - (D + L) g(e),   f(e) = max(e, 0),  g(e) = max(-e, 0)
 
-With the input e held over a step h the ODE is linear in L, so ``shunting_step`` integrates it
-exactly: ``a = A + f + g``, ``L* = (B f - D g) / a``, ``L <- L* + (L - L*) exp(-a h)``. The
-result stays inside [-D, B] for every h >= 0 and every finite e (an explicit Euler step does not
-once ``a h > 1``). Everything broadcasts, so one call steps any number of neurons.
+With the input e held over a step h the ODE is linear in L, so the exact step integrates it:
+``a = A + f + g``, ``L* = (B f - D g) / a``, ``L <- L* + (L - L*) exp(-a h)``. The result stays
+inside [-D, B] for every h >= 0 and every finite e (an explicit Euler step does not once
+``a h > 1``).
+
+The equations are written once, as scalar kernels (``shunting_exact``, ``shunting_derivative``,
+``shunting_fixed_point``; compiled by autopilot/jit.py, the same code as plain Python without
+numba): the control laws' kernels (autopilot/control/law_kernels.py) and the heave channel call
+them per neuron. ``shunting_step``, ``shunting_rate`` and ``shunting_equilibrium`` are their
+broadcasting array forms (any shapes that broadcast; scalars in, a float out), which loop the
+same kernels over the elements.
 """
 
 from __future__ import annotations
 
+import math
+from collections.abc import Callable
+
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+
+from autopilot.jit import jit
 
 Array = NDArray[np.float64]
 
 
-def shunting_rate(L: ArrayLike, e: ArrayLike, A: ArrayLike, B: ArrayLike, D: ArrayLike) -> Array:
-    """L_dot of the shunting model (paper eq. 6) for activity L and input e."""
-    L = np.asarray(L, dtype=float)
-    e = np.asarray(e, dtype=float)
-    f = np.maximum(e, 0.0)
-    g = np.maximum(-e, 0.0)
-    rate: Array = -np.asarray(A) * L + (np.asarray(B) - L) * f - (np.asarray(D) + L) * g
-    return rate
+@jit
+def _drive(e: float, A: float) -> tuple[float, float, float]:
+    """``(f(e), g(e), a = A + f + g)`` for the input e (NaN kept, as numpy's maximum)."""
+    f = max(e, 0.0)   # branch-free (a select), NaN kept
+    g = max(-e, 0.0)
+    return f, g, A + f + g
 
 
-def shunting_equilibrium(e: ArrayLike, A: ArrayLike, B: ArrayLike, D: ArrayLike) -> Array:
-    """The fixed point L* = (B f(e) - D g(e)) / (A + |e|) for a constant input e."""
-    e = np.asarray(e, dtype=float)
-    f = np.maximum(e, 0.0)
-    g = np.maximum(-e, 0.0)
-    L_star: Array = (np.asarray(B) * f - np.asarray(D) * g) / (np.asarray(A) + f + g)
-    return L_star
+@jit
+def shunting_fixed_point(e: float, A: float, B: float, D: float) -> float:
+    """The fixed point ``L* = (B f(e) - D g(e)) / (A + f(e) + g(e))`` for a constant input e."""
+    f, g, a = _drive(e, A)
+    return (B * f - D * g) / a
+
+
+@jit
+def shunting_exact(L: float, e: float, A: float, B: float, D: float, h: float) -> float:
+    """The exact step of length h (s) from activity L with e held: ``L* + (L - L*) exp(-a h)``,
+    clipped to [-D, B] only to remove the last-ulp excursions of floating point (mathematically
+    the step never leaves that interval). A (1/s), B, D > 0."""
+    f, g, a = _drive(e, A)
+    star = (B * f - D * g) / a
+    out = (L - star) * math.exp(a * -h) + star
+    return min(max(out, -D), B)  # clip to [-D, B]
+
+
+@jit
+def shunting_derivative(L: float, e: float, A: float, B: float, D: float) -> float:
+    """``L_dot`` of the shunting model (paper eq. 6) at activity L and input e."""
+    f, g, _ = _drive(e, A)
+    return -A * L + (B - L) * f - (D + L) * g
+
+
+@jit
+def _step_many(L: Array, e: Array, A: Array, B: Array, D: Array, h: float, out: Array) -> None:
+    for i in range(out.shape[0]):
+        out[i] = shunting_exact(L[i], e[i], A[i], B[i], D[i], h)
+
+
+@jit
+def _rate_many(L: Array, e: Array, A: Array, B: Array, D: Array, out: Array) -> None:
+    for i in range(out.shape[0]):
+        out[i] = shunting_derivative(L[i], e[i], A[i], B[i], D[i])
+
+
+@jit
+def _fixed_point_many(e: Array, A: Array, B: Array, D: Array, out: Array) -> None:
+    for i in range(out.shape[0]):
+        out[i] = shunting_fixed_point(e[i], A[i], B[i], D[i])
+
+
+def _elementwise(kernel: Callable[..., None], args: tuple[ArrayLike, ...], *scalars: float) -> Array:
+    """``kernel`` over the broadcast of ``args`` (flat, C-ordered, writable float64 copies, so the
+    compiled kernel always sees one type); a float for all-scalar inputs."""
+    arrays = np.broadcast_arrays(*(np.asarray(a, dtype=np.float64) for a in args))
+    shape = arrays[0].shape
+    flat = [np.array(a, dtype=np.float64, order="C").reshape(-1) for a in arrays]
+    out = np.empty(flat[0].shape[0])
+    kernel(*flat, *scalars, out)
+    if not shape:
+        return float(out[0])  # type: ignore[return-value]
+    result: Array = out.reshape(shape)
+    return result
 
 
 def shunting_step(L: ArrayLike, e: ArrayLike, A: ArrayLike, B: ArrayLike, D: ArrayLike,
                   h: float) -> Array:
-    """Exact step of length h (s) of the shunting model with e held constant; returns new L.
-
-    A, B, D > 0 (per neuron or broadcast). Output is clipped to [-D, B] only to remove the
-    last-ulp excursions of floating point; mathematically the step never leaves that interval.
-    """
-    L = np.asarray(L, dtype=float)
-    e = np.asarray(e, dtype=float)
-    A = np.asarray(A, dtype=float)
-    B = np.asarray(B, dtype=float)
-    D = np.asarray(D, dtype=float)
-    # The formula above, evaluated in place on buffers of the broadcast shape (a batch of
-    # vehicles is memory bound: every temporary costs); each operation and its order as
-    # written, so the values are the same.
-    shape = np.broadcast_shapes(L.shape, e.shape, A.shape, B.shape, D.shape)
-    f = np.maximum(e, 0.0, out=np.empty(shape))
-    g = np.negative(e, out=np.empty(shape))
-    np.maximum(g, 0.0, out=g)
-    a = np.add(A, f, out=np.empty(shape))
-    a += g
-    L_star = np.multiply(B, f, out=f)          # f is not needed after this
-    L_star -= np.multiply(D, g, out=g)
-    L_star /= a
-    decay = np.multiply(a, -h, out=a)          # -a h (a is not needed after this)
-    np.exp(decay, out=decay)
-    out = np.subtract(L, L_star, out=np.empty(shape))
-    out *= decay
-    out += L_star
-    clipped: Array = np.minimum(np.maximum(out, -D, out=out), B, out=out)  # np.clip(out, -D, B)
-    return clipped if clipped.ndim else clipped[()]
+    """:func:`shunting_exact` of every neuron (the arguments broadcast); returns the new L.
+    Inputs are never modified."""
+    return _elementwise(_step_many, (L, e, A, B, D), float(h))
 
 
-Vector = tuple[float, ...]
+def shunting_rate(L: ArrayLike, e: ArrayLike, A: ArrayLike, B: ArrayLike, D: ArrayLike) -> Array:
+    """:func:`shunting_derivative` (L_dot, paper eq. 6) of every neuron (the arguments broadcast)."""
+    return _elementwise(_rate_many, (L, e, A, B, D))
 
 
-def shunting_step_floats(L: Vector | None, e: Vector, A: Vector, B: Vector, D: Vector,
-                         h: float) -> Vector:
-    """:func:`shunting_step` for one vehicle's neurons as Python floats (``L`` None: 0 at engage).
-
-    The same operations in the same order (numpy's ``exp``, so the values are those of the array
-    form; tests/test_shunting.py checks it): the single-vehicle hot path of the laws."""
-    L0 = (0.0,) * len(e) if L is None else L
-    stars = []
-    rates = []
-    for x, Ai, Bi, Di in zip(e, A, B, D, strict=True):
-        f = x if x >= 0.0 else (0.0 if x < 0.0 else x)   # max(e, 0), NaN kept
-        g = -x if x <= 0.0 else (0.0 if x > 0.0 else x)  # max(-e, 0)
-        a = Ai + f + g
-        stars.append((Bi * f - Di * g) / a)
-        rates.append(-a * h)
-    out = []
-    for s, Li, k, Di, Bi in zip(stars, L0, np.exp(rates).tolist(), D, B, strict=True):
-        o = s + (Li - s) * k
-        out.append(-Di if o < -Di else (Bi if o > Bi else o))  # clip to [-D, B], NaN kept
-    return tuple(out)
+def shunting_equilibrium(e: ArrayLike, A: ArrayLike, B: ArrayLike, D: ArrayLike) -> Array:
+    """:func:`shunting_fixed_point` (L*) of every neuron (the arguments broadcast)."""
+    return _elementwise(_fixed_point_many, (e, A, B, D))
 
 
-def shunting_rate_floats(L: Vector, e: Vector, A: Vector, B: Vector, D: Vector) -> Vector:
-    """:func:`shunting_rate` on Python floats (the same operations)."""
-    out = []
-    for Li, x, Ai, Bi, Di in zip(L, e, A, B, D, strict=True):
-        f = x if x >= 0.0 else (0.0 if x < 0.0 else x)
-        g = -x if x <= 0.0 else (0.0 if x > 0.0 else x)
-        out.append(-Ai * Li + (Bi - Li) * f - (Di + Li) * g)
-    return tuple(out)
+def _warm() -> None:
+    one = np.ones(1)
+    _step_many(one, one, one, one, one, 0.1, np.empty(1))
+    _rate_many(one, one, one, one, one, np.empty(1))
+    _fixed_point_many(one, one, one, one, np.empty(1))
+    shunting_exact(0.1, 0.2, 1.0, 1.0, 1.0, 0.01)
+    shunting_derivative(0.1, 0.2, 1.0, 1.0, 1.0)
+
+
+_warm()

@@ -1,9 +1,11 @@
 """Benchmarks of the control core: one hybrid BB+BSMC step, for one vehicle and for a batch,
 and one cycle of the core the service flies.
 
-- ``hybrid BB+BSMC step``: the law alone (eq. 6-18), one vehicle, and a batch of 10,000
-  independent vehicles in one call (``units=10000``); the ratio is how much cheaper a
-  vehicle-step is in a batch (issue 12's target: the batch's step under 2 ms).
+- ``hybrid BB+BSMC step``: the law alone (eq. 6-18; one call of the compiled kernel
+  ``autopilot.control.law_kernels.hybrid_step`` and its wrapper, Command and internals
+  included), one vehicle, and a batch of 10,000 independent vehicles in one call
+  (``units=10000``); the ratio is how much cheaper a vehicle-step is in a batch (issue 12's
+  targets: one vehicle under 10 us, the batch's step under 2 ms).
 - ``core cycle``: ``Autopilot.step`` of the core ``build_autopilot`` makes of the default service
   configuration (BlueROV2, estimator, mission, BB+BSMC, allocation, MANUAL_CONTROL output stage),
   after one ATTITUDE's worth of measurements (heading and yaw rate; a position fix every second
