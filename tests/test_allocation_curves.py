@@ -14,10 +14,16 @@ from autopilot.allocation import (
     quadratic_curve,
     t200_curve,
 )
-from autopilot.allocation.curves import KGF, TableCurve, curve_from_section, t200_max_thrust
+from autopilot.allocation.curves import (
+    KGF,
+    PowerLawCurve,
+    TableCurve,
+    curve_from_section,
+    t200_max_thrust,
+)
 from autopilot.config import ConfigError, Section
 
-CURVES = {
+CURVES: dict[str, TableCurve | PowerLawCurve] = {
     "t200@12V": t200_curve(12.0),
     "t200@16V": t200_curve(16.0),
     "t200@20V": t200_curve(20.0),

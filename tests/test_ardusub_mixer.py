@@ -18,7 +18,7 @@ from autopilot.allocation import (
     mixer_for_layout,
     motor_outputs,
 )
-from autopilot.allocation.ardusub import HORIZONTAL_INPUTS, INPUTS
+from autopilot.allocation.ardusub import FRAME_FACTORS, HORIZONTAL_INPUTS, INPUTS
 
 # AP_Motors6DOF.cpp setup_motors(), SUB_FRAME_VECTORED: (roll, pitch, yaw, throttle, forward, lateral)
 VECTORED_SOURCE = [
@@ -60,6 +60,7 @@ def test_vertical_thruster_geometry_matches_throttle_roll_pitch_factors(vehicle:
     mixer = mixer_for_layout(layout)
     B = layout.wrench_matrix()
     for i, t in enumerate(layout.thrusters):
+        assert t.motor is not None
         f = mixer.factors[t.motor - 1]
         # throttle +1 is up (body FRD -Z); roll right is +K; pitch up is +M
         assert np.sign(round(-B[2, i], 12)) == f[3], t.name
@@ -161,11 +162,14 @@ def test_mixer_for_layout_needs_an_ardusub_frame() -> None:
     assert heavy.frame == "vectored_6dof" and heavy.n_motors == 8
 
 
-def test_vectored_float_mix_equals_the_array_mix():
-    """The vectored frame's outputs are mixed on floats (the control loop's hot path): equal to
-    the array form of ``_mix_vectored`` then MOT_n_DIRECTION and the clamp, value for value,
-    forward coupling, zero and non-finite inputs included."""
+def test_vectored_mix_is_the_factor_matrix_with_the_rear_forward_limited():
+    """The vectored frame's outputs (``mix_kernel``) are ArduSub's
+    ``output_armed_stabilizing_vectored`` written out as matrices: ``F x`` with the rear
+    thrusters' forward limited to ``1 - MOT_FV_CPLNG_K |throttle|``, then MOT_n_DIRECTION and the
+    clamp; forward coupling, zero and non-finite inputs included."""
     rng = np.random.default_rng(11)
+    F = np.array(FRAME_FACTORS["vectored"], dtype=float)
+    coupling = np.array([-1.0, -1.0, 1.0, 1.0, 0.0, 0.0])
     for dirs in ((1, 1, 1, 1, 1, 1), (1, -1, -1, 1, -1, 1)):
         mixer = ArduSubMixer("vectored", dirs, forward_vertical_coupling=0.7)
         for _ in range(2000):
@@ -174,5 +178,11 @@ def test_vectored_float_mix_equals_the_array_mix():
             if rng.random() < 0.05:
                 v[rng.integers(6)] = rng.choice([np.nan, np.inf, -np.inf])
             x = np.clip(np.where(np.isfinite(v), v, 0.0), -1.0, 1.0)
-            expected = np.clip(np.asarray(dirs, dtype=float) * mixer._mix_vectored(*x.tolist()), -1.0, 1.0)
-            np.testing.assert_array_equal(mixer.outputs(MixerInputs(*v)), expected)
+            forward, throttle = x[4], x[3]
+            limit = max(0.0, 1.0 - 0.7 * abs(throttle))
+            rear = (coupling != 0.0) & ((coupling < 0) == (forward < 0)) & (forward != 0.0)
+            fwd = np.where(rear, np.clip(forward, -limit, limit), forward)
+            mix = (x[0] * F[:, 0] + x[1] * F[:, 1] + x[2] * F[:, 2]) + (
+                x[3] * F[:, 3] + fwd * F[:, 4] + x[5] * F[:, 5])
+            expected = np.clip(np.asarray(dirs, dtype=float) * mix, -1.0, 1.0)
+            np.testing.assert_allclose(mixer.outputs(MixerInputs(*v)), expected, rtol=0.0, atol=1e-15)

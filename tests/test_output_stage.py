@@ -30,6 +30,12 @@ WITHIN_LIMITS = [(20.0, 0.0, 0.0), (0.0, -15.0, 0.0), (0.0, 0.0, 3.0), (25.0, 10
                  (-12.0, 8.0, 1.5), (5.0, 5.0, 0.5)]
 
 
+def _motor(motor: int | None) -> int:
+    """A thruster's ArduSub motor number (every bundled ArduSub thruster has one)."""
+    assert motor is not None
+    return motor
+
+
 @pytest.fixture(scope="module")
 def allocator() -> Allocator:
     return load_allocator("bluerov2", AllocationConfig.load())
@@ -48,7 +54,7 @@ def wrench_from_inputs(stage: ManualControlOutput | RcOverrideOutput, inputs: Mi
     """What ArduSub does with mixer inputs: integer PWM per motor -> thrust per thruster -> wrench."""
     pwm_by_motor = stage.mixer.pwm(inputs)
     layout = stage.layout
-    pwm = np.array([pwm_by_motor[t.motor - 1] for t in layout.thrusters], dtype=float)
+    pwm = np.array([pwm_by_motor[_motor(t.motor) - 1] for t in layout.thrusters], dtype=float)
     return stage.allocator.allocation_matrix @ layout.thrusts_from_pwm(pwm)
 
 
@@ -234,7 +240,7 @@ def test_passthrough_puts_each_thrusters_pwm_on_its_motor_channel(allocator: All
     sp = stage.setpoint(result)
     msg = roundtrip(sp.message)
     for t, pwm in zip(allocator.layout.thrusters, result.pwm, strict=True):
-        assert getattr(msg, f"chan{channels[t.motor - 1]}_raw") == int(pwm)
+        assert getattr(msg, f"chan{channels[_motor(t.motor) - 1]}_raw") == int(pwm)
     for ch in range(1, 9):
         assert getattr(msg, f"chan{ch}_raw") == RC_IGNORE  # the pilot's channels are left alone
     # what the thrusters make of the integer pulses: the allocation's wrench to within 1 us of PWM

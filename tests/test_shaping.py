@@ -56,7 +56,7 @@ def test_non_finite_input_never_leaves_the_shaper():
 def test_config_is_validated_and_off_means_the_output_itself():
     for bad in ({"time_constant": -1.0}, {"rate_limit": (1.0, 0.0, 1.0)}, {"rate_limit": (1.0, 2.0)}):
         with pytest.raises(ValueError):
-            ShapingConfig(**bad)  # type: ignore[arg-type]
+            ShapingConfig(**bad)
     ideal = IdealActuator()
     assert with_shaping(ideal, ShapingConfig(), DT) is ideal
     assert isinstance(with_shaping(ideal, ShapingConfig(time_constant=0.1), DT), ShapedOutput)
@@ -99,7 +99,9 @@ def test_the_core_hands_the_law_and_the_estimator_the_shaped_wrench():
     # the law's anti-windup got the shaped wrench of the previous cycle, not its own command
     assert law.achieved[0] is None
     for k in range(1, 5):
-        np.testing.assert_allclose(law.achieved[k], sent[k - 1])
+        achieved = law.achieved[k]
+        assert achieved is not None
+        np.testing.assert_allclose(np.asarray(achieved, dtype=float), np.asarray(sent[k - 1], dtype=float))
 
 
 def test_a_neutral_cycle_restarts_the_shaper_from_zero():

@@ -26,6 +26,12 @@ The result reports the wrench actually achieved and whether (and on which axis) 
 which the dynamic law's anti-windup uses. ``allocate`` is pure (precomputed pseudo-inverse, no
 state, inputs never mutated); a non-finite or mis-shaped wrench gives neutral commands and an
 ``error`` string, never an exception or a NaN.
+
+The arithmetic of one allocation (``f*``, the scale, the limits, the achieved wrench, the
+saturation flags, the thrust curves' inverse and the PWM) is one compiled kernel,
+:func:`allocate_kernel` (``autopilot.jit``), on arrays precomputed when the allocator is built;
+``allocate`` only checks the shape, calls it and packs the result. ``mode: bounded`` runs the
+same kernel and, when the limits bind, SciPy's BVLS in Python, then :func:`finish_kernel`.
 """
 
 from __future__ import annotations
@@ -38,9 +44,8 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.optimize import lsq_linear
 
-from autopilot.allocation.curves import pwm_from_valid_command
+from autopilot.allocation.curves import curve_command
 from autopilot.allocation.geometry import (
     AXES,
     PLANAR_AXES,
@@ -49,14 +54,115 @@ from autopilot.allocation.geometry import (
     check_reachable,
     load_layout,
 )
-from autopilot.ardusub.rc import PWM_NEUTRAL
+from autopilot.ardusub.rc import PWM_NEUTRAL, PWM_PER_UNIT
 from autopilot.config import ConfigError, Section, config_file, load_yaml
+from autopilot.jit import jit
 
 Array = NDArray[np.float64]
 
 MODES = ("scale", "bounded")
 _FEAS_TOL = 1e-9  # N: slack on the limits before a solution counts as infeasible
 _REG = 1e-12  # bounded mode: tiny least-norm tie-break (relative), keeps BVLS from wasting thrust
+
+# allocate_kernel's status codes
+FEASIBLE = 0     # f* within the limits (tolerance _FEAS_TOL): no limit changed it
+SCALED = 1       # scale mode: f* broke a limit, scaled down (direction kept)
+NON_FINITE = 2   # the wrench has a NaN or an infinity: nothing computed
+NEEDS_BOUNDED = 3  # bounded mode: f* broke a limit, BVLS must solve (then finish_kernel)
+
+# The allocator's kernel table ``A``: one row per thruster, columns
+#   [f_held, lo, hi, MOT_n_DIRECTION | P row (k) | B_c column (k) | B6 column (6) | curve row]
+# (N; P the weighted pseudo-inverse for the k controlled axes, B_c their rows of the wrench matrix
+# B6, the curve row of autopilot.allocation.curves): one array, so one argument to pass.
+_HELD, _LO, _HI, _DIR = range(4)
+_P = 4
+
+
+@jit
+def fit_scale(base: Array, direction: Array, lo: Array, hi: Array) -> float:
+    """Largest s in [0, 1] with ``lo <= base + s direction <= hi`` (N, per thruster; ``base``
+    assumed feasible): the direction-preserving scale of ``mode: scale``."""
+    s = math.inf
+    for i in range(base.shape[0]):
+        d = direction[i]
+        if d != 0.0:
+            room = hi[i] - base[i] if d > 0.0 else lo[i] - base[i]
+            s = min(s, room / d)
+    return max(0.0, min(1.0, s))
+
+
+@jit
+def finish_kernel(tau: Array, A: Array, clip: bool, buf: Array, pwm: NDArray[np.int64],
+                  flags: NDArray[np.bool_]) -> None:
+    """The rest of an allocation from the thrusts ``f = buf[:n]`` (N): clipped to the limits
+    when ``clip``; the achieved wrench ``B_c f`` on the k controlled axes and ``B6 f`` (body FRD,
+    N and N m); the saturation flags (axis: ``|wrench - tau| > 1e-9 (1 + |tau|)``; thruster: at a
+    limit within ``_FEAS_TOL`` and non-zero); the ESC commands (each curve's inverse times
+    MOT_n_DIRECTION) and ``PWM = round(1500 + 400 c)`` (us). ``buf`` = [f (n) | commands (n) |
+    wrench (k) | wrench6 (6)], ``flags`` = [axis (k) | thruster (n)]."""
+    n = A.shape[0]
+    k = tau.shape[0]
+    bc = _P + k
+    b6 = bc + k
+    curve = b6 + 6
+    for i in range(n):
+        fi = buf[i]
+        lo = A[i, _LO]
+        hi = A[i, _HI]
+        if clip:
+            fi = min(max(fi, lo), hi)
+            buf[i] = fi
+        c = curve_command(A[i, curve:], fi) * A[i, _DIR]
+        buf[n + i] = c
+        pwm[i] = round(PWM_NEUTRAL + PWM_PER_UNIT * c)
+        flags[k + i] = (fi >= hi - _FEAS_TOL or fi <= lo + _FEAS_TOL) and fi != 0.0
+    for j in range(k):
+        acc = 0.0
+        for i in range(n):
+            acc += A[i, bc + j] * buf[i]
+        buf[2 * n + j] = acc
+        flags[j] = abs(acc - tau[j]) > 1e-9 * (1.0 + abs(tau[j]))
+    for a in range(6):
+        acc = 0.0
+        for i in range(n):
+            acc += A[i, b6 + a] * buf[i]
+        buf[2 * n + k + a] = acc
+
+
+@jit
+def allocate_kernel(tau: Array, A: Array, scale_mode: bool, buf: Array, pwm: NDArray[np.int64],
+                    flags: NDArray[np.bool_]) -> tuple[int, float]:
+    """One allocation of the body FRD wrench ``tau`` (k,) (module docstring): ``f* = f_held +
+    P tau`` (eq. 12.252, ``P`` the weighted pseudo-inverse (n, k)); within the limits (+-
+    ``_FEAS_TOL``) it stands, else ``mode: scale`` takes ``f_held + s P tau`` with the largest
+    fitting s (:func:`fit_scale`) clipped to the limits, and ``mode: bounded`` returns
+    ``NEEDS_BOUNDED`` for the caller's BVLS. Then :func:`finish_kernel`. Returns (status, s)."""
+    n = A.shape[0]
+    k = tau.shape[0]
+    for j in range(k):
+        if not math.isfinite(tau[j]):
+            return NON_FINITE, 1.0
+    fc = buf[n:2 * n]  # the controlled part P tau, kept in the commands' slot until they come
+    feasible = True
+    for i in range(n):
+        acc = 0.0
+        for j in range(k):
+            acc += A[i, _P + j] * tau[j]
+        fc[i] = acc
+        fi = A[i, _HELD] + acc
+        buf[i] = fi
+        if not (fi <= A[i, _HI] + _FEAS_TOL and fi >= A[i, _LO] - _FEAS_TOL):
+            feasible = False
+    if feasible:
+        finish_kernel(tau, A, False, buf, pwm, flags)
+        return FEASIBLE, 1.0
+    if not scale_mode:
+        return NEEDS_BOUNDED, 1.0
+    s = fit_scale(A[:, _HELD], fc, A[:, _LO], A[:, _HI])
+    for i in range(n):
+        buf[i] = A[i, _HELD] + s * fc[i]
+    finish_kernel(tau, A, True, buf, pwm, flags)
+    return SCALED, s
 
 
 @dataclass(frozen=True)
@@ -152,6 +258,18 @@ class AllocationResult:
         """True unless the demand was refused (then the result is neutral and ``error`` says why)."""
         return self.error is None
 
+    @classmethod
+    def _of(cls, axes: tuple[str, ...], demanded: Array, wrench: Array, wrench6: Array, thrusts: Array,
+            commands: Array, pwm: NDArray[np.int64], saturated: bool, axis_saturated: NDArray[np.bool_],
+            thruster_saturated: NDArray[np.bool_], scale: float) -> AllocationResult:
+        """The result from already checked values, without the frozen ``__init__``'s per-field
+        ``object.__setattr__`` (a third of an allocation's Python time): the hot path's constructor."""
+        r = object.__new__(cls)
+        r.__dict__.update(axes=axes, demanded=demanded, wrench=wrench, wrench6=wrench6, thrusts=thrusts,
+                          commands=commands, pwm=pwm, saturated=saturated, axis_saturated=axis_saturated,
+                          thruster_saturated=thruster_saturated, scale=scale, error=None)
+        return r
+
 
 def _frozen(a: np.ndarray) -> np.ndarray:
     a.setflags(write=False)
@@ -171,8 +289,6 @@ class Allocator:
         self.config = cfg
         if cfg.mode not in MODES:  # from_mapping checks it too; a directly built config may not
             raise ConfigError(cfg.source, "mode", f"expected one of {', '.join(MODES)}; got {cfg.mode!r}")
-        # The limit strategy for an infeasible f*, chosen once: (tau, f*_controlled) -> (f, scale).
-        self._within_limits = self._scaled if cfg.mode == "scale" else self._bounded_thrusts
         self.axes: tuple[str, ...] = tuple(cfg.controlled_axes)
         check_reachable(layout, self.axes)
         B6 = layout.wrench_matrix()
@@ -207,7 +323,8 @@ class Allocator:
         self._lo_tol = self._lo - _FEAS_TOL
         self._hi_tol = self._hi + _FEAS_TOL
         held = P[:, k:] @ np.asarray(held_targets, dtype=float) if held_targets else np.zeros(B.shape[1])
-        s_held = self._fit_scale(np.zeros_like(held), held)
+        lo, hi = np.array(self._lo, dtype=float), np.array(self._hi, dtype=float)
+        s_held = fit_scale(np.zeros_like(held), np.ascontiguousarray(held, dtype=float), lo, hi)
         self._f_held = held * s_held
         self._target_held = np.asarray(held_targets, dtype=float) * s_held
         self._held_short = s_held < 1.0
@@ -218,6 +335,23 @@ class Allocator:
         self._reg = math.sqrt(_REG) * float(np.abs(B).max()) * np.sqrt(w)
         self._no_axis_saturated = _frozen(np.zeros(k, dtype=bool))
         self._no_thruster_saturated = _frozen(np.zeros(B.shape[1], dtype=bool))
+        # The kernel's arrays, private, writable and C-contiguous (one compiled signature).
+        n = B.shape[1]
+        self._n = n
+        self._shape = (k,)
+        self._A = np.ascontiguousarray(np.column_stack([
+            self._f_held, lo, hi, layout.motor_directions, self._Pc, self._Bc.T, B6.T, layout.curve_table]),
+            dtype=float)
+        self._scale_mode = cfg.mode == "scale"
+        self._lsq: Any = None
+        if not self._scale_mode:  # SciPy (1.5 s to import) only for bounded mode, and at build time
+            from scipy.optimize import lsq_linear
+            self._lsq = lsq_linear
+        self._buf_len = 2 * n + k + 6
+        self.allocate(np.zeros(k))  # compile (or load) the kernels now, never inside a cycle
+        if not self._scale_mode:
+            finish_kernel(np.zeros(k), self._A, True, np.zeros(self._buf_len), np.zeros(n, dtype=np.int64),
+                          np.zeros(k + n, dtype=bool))
 
     # -- public -------------------------------------------------------------------------------
 
@@ -240,59 +374,40 @@ class Allocator:
         vehicles with vertical thrusters. Zero wrench gives exactly neutral commands (PWM 1500).
         """
         try:
-            t = np.asarray(tau, dtype=float)
+            t = np.array(tau, dtype=float)  # the demand's own copy (C-contiguous, writable)
         except (TypeError, ValueError):
             return self._neutral_result("wrench is not an array of numbers")
-        if t.shape != (len(self.axes),):
+        if t.shape != self._shape:
             return self._neutral_result(f"wrench must have shape ({len(self.axes)},), got {t.shape}")
-        if not np.isfinite(t).all():
+        n, k = self._n, self._shape[0]
+        buf = np.empty(self._buf_len)
+        pwm = np.empty(n, dtype=np.int64)
+        flags = np.empty(k + n, dtype=np.bool_)
+        status, scale = allocate_kernel(t, self._A, self._scale_mode, buf, pwm, flags)
+        if status == NON_FINITE:
             return self._neutral_result("non-finite wrench")
-        fc = self._Pc @ t
-        f = self._f_held + fc
-        scale = 1.0
-        feasible = bool((f <= self._hi_tol).all() and (f >= self._lo_tol).all())
-        if not feasible:
-            f, scale = self._within_limits(t, fc)
-            f = np.minimum(np.maximum(f, self._lo), self._hi)
-        saturated = (not feasible) or self._held_short
-        wrench = self._Bc @ f
-        wrench6 = self._B6 @ f
+        if status == NEEDS_BOUNDED:
+            buf[:n] = self._bounded(t)
+            finish_kernel(t, self._A, True, buf, pwm, flags)
+        saturated = status != FEASIBLE or self._held_short
+        for a in (t, buf, pwm, flags):  # every result array is a read-only view of these
+            a.setflags(write=False)
         if saturated:
-            axis_sat = np.abs(wrench - t) > 1e-9 * (1.0 + np.abs(t))
-            thr_sat = ((f >= self._hi - _FEAS_TOL) | (f <= self._lo + _FEAS_TOL)) & (f != 0.0)
+            axis_sat, thr_sat = flags[:k], flags[k:]
         else:  # read-only and shared, as every result array is read-only
             axis_sat, thr_sat = self._no_axis_saturated, self._no_thruster_saturated
-        commands = self.layout.thruster_commands(f, assume_finite=True)  # tau checked finite above
-        pwm = pwm_from_valid_command(commands)
-        return AllocationResult(self.axes, _frozen(t.copy()), _frozen(wrench), _frozen(wrench6),
-                                _frozen(f), _frozen(commands), _frozen(pwm), bool(saturated),
-                                _frozen(axis_sat), _frozen(thr_sat), float(scale))
+        w = 2 * n
+        return AllocationResult._of(self.axes, t, buf[w:w + k], buf[w + k:], buf[:n], buf[n:w], pwm,
+                                    bool(saturated), axis_sat, thr_sat, float(scale))
 
     # -- internals ----------------------------------------------------------------------------
-
-    def _fit_scale(self, base: Array, direction: Array) -> float:
-        """Largest s in [0, 1] with lo <= base + s direction <= hi (base assumed feasible)."""
-        room = np.where(direction > 0, self._hi - base, self._lo - base)
-        moving = direction != 0.0
-        ratios = np.where(moving, room / np.where(moving, direction, 1.0), np.inf)
-        return max(0.0, min(1.0, float(ratios.min()) if ratios.size else 1.0))
-
-    def _scaled(self, tau: Array, fc: Array) -> tuple[Array, float]:
-        """``mode: scale``: (thrusts, s) with the controlled part ``fc`` scaled by the largest s
-        that fits the limits (the achieved wrench is s tau)."""
-        scale = self._fit_scale(self._f_held, fc)
-        return self._f_held + scale * fc, scale
-
-    def _bounded_thrusts(self, tau: Array, fc: Array) -> tuple[Array, float]:
-        """``mode: bounded``: (thrusts, 1) from bounded least squares (:meth:`_bounded`)."""
-        return self._bounded(tau), 1.0
 
     def _bounded(self, tau: Array) -> Array:
         """Bounded least squares on all allocation axes (controlled + held), BVLS."""
         target = np.concatenate([tau, self._target_held])
         A = np.vstack([self._S[:, None] * self._B, np.diag(self._reg)])
         b = np.concatenate([self._S * target, np.zeros(self._B.shape[1])])
-        sol = lsq_linear(A, b, bounds=(self._lo, self._hi), method="bvls")
+        sol = self._lsq(A, b, bounds=(self._lo, self._hi), method="bvls")
         return np.asarray(sol.x, dtype=float)
 
     def _neutral_result(self, error: str) -> AllocationResult:

@@ -42,7 +42,7 @@ controller's yaw in stabilised modes) is the link layer's business.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import cast
 
@@ -52,6 +52,7 @@ from numpy.typing import ArrayLike, NDArray
 from autopilot.allocation.allocator import AllocationResult
 from autopilot.allocation.geometry import ThrusterLayout
 from autopilot.ardusub.rc import PWM_MAX, PWM_MIN, PWM_NEUTRAL, PWM_PER_UNIT
+from autopilot.jit import jit
 
 Array = NDArray[np.float64]
 
@@ -77,7 +78,59 @@ FRAME_FACTORS: dict[str, tuple[tuple[float, ...], ...]] = {
 }
 # output_armed_stabilizing_vectored: which motors are "rear" for forward (-1) / backward (+1).
 _FORWARD_COUPLING_DIRECTION = np.array([-1, -1, 1, 1, 0, 0], dtype=float)
-_FORWARD_COUPLING_ROWS: tuple[float, ...] = tuple(_FORWARD_COUPLING_DIRECTION.tolist())
+
+# Columns of a mixer's kernel table (one row per motor): the six factors, MOT_n_DIRECTION, and the
+# forward/vertical coupling direction (the vectored frame's "rear" motors; 0 elsewhere).
+MIX_DIR = 6
+MIX_COUPLING = 7
+FRAME_VECTORED = 0
+FRAME_VECTORED_6DOF = 1
+
+
+@jit
+def _input(v: float) -> float:
+    """A mixer input clipped to [-1, 1]; a non-finite one reads as 0."""
+    return min(max(v, -1.0), 1.0) if math.isfinite(v) else 0.0
+
+
+@jit
+def mix_kernel(table: Array, fv_coupling: float, frame: int, roll: float, pitch: float, yaw: float,
+               throttle: float, forward: float, lateral: float, out: Array) -> None:
+    """AP_Motors6DOF's motor outputs (normalised, [-1, 1], index i = motor i+1) for the inputs
+    (each clipped to [-1, 1]; a non-finite input reads as 0), with ``table`` (n_motors, 8) =
+    factors, MOT_n_DIRECTION, coupling direction:
+
+    - vectored (``output_armed_stabilizing_vectored``): linear, the rear thrusters' share of
+      forward limited to ``1 - MOT_FV_CPLNG_K |throttle|``;
+    - vectored_6dof (``output_armed_stabilizing_vectored_6dof``): the roll/pitch/throttle and
+      yaw/forward/lateral mixes each normalised by its largest magnitude above 1;
+
+    then ``clamp(MOT_n_DIRECTION * mix, -1, 1)``."""
+    roll, pitch, yaw = _input(roll), _input(pitch), _input(yaw)
+    throttle, forward, lateral = _input(throttle), _input(forward), _input(lateral)
+    n = table.shape[0]
+    if frame == FRAME_VECTORED:
+        limit = max(0.0, 1.0 - fv_coupling * abs(throttle))
+        limited = min(max(forward, -limit), limit)
+        for i in range(n):
+            cd = table[i, MIX_COUPLING]
+            rear = cd != 0.0 and (cd < 0.0) == (forward < 0.0) and forward != 0.0
+            fwd = limited if rear else forward
+            mix = ((roll * table[i, 0] + pitch * table[i, 1]) + yaw * table[i, 2]) + (
+                (throttle * table[i, 3] + fwd * table[i, 4]) + lateral * table[i, 5])
+            out[i] = min(max(table[i, MIX_DIR] * mix, -1.0), 1.0)
+        return
+    peak_rpt = 1.0
+    peak_yfl = 1.0
+    for i in range(n):
+        rpt = (roll * table[i, 0] + pitch * table[i, 1]) + throttle * table[i, 3]
+        yfl = (yaw * table[i, 2] + forward * table[i, 4]) + lateral * table[i, 5]
+        peak_rpt = max(peak_rpt, abs(rpt))
+        peak_yfl = max(peak_yfl, abs(yfl))
+    for i in range(n):
+        rpt = (roll * table[i, 0] + pitch * table[i, 1]) + throttle * table[i, 3]
+        yfl = (yaw * table[i, 2] + forward * table[i, 4]) + lateral * table[i, 5]
+        out[i] = min(max(table[i, MIX_DIR] * (rpt / peak_rpt + yfl / peak_yfl), -1.0), 1.0)
 
 
 def calc_thrust_to_pwm(outputs: ArrayLike) -> NDArray[np.int64]:
@@ -143,10 +196,8 @@ class ArduSubMixer:
     # Derived in __post_init__ (not constructor arguments).
     _factors: Array = field(init=False, repr=False, compare=False)
     _dirs: Array = field(init=False, repr=False, compare=False)
-    _factor_rows: tuple[tuple[float, ...], ...] = field(init=False, repr=False, compare=False)
-    _dir_floats: tuple[float, ...] = field(init=False, repr=False, compare=False)
-    _mix: Callable[[float, float, float, float, float, float], Array] = field(
-        init=False, repr=False, compare=False)
+    _table: Array = field(init=False, repr=False, compare=False)
+    _frame_code: int = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         if self.frame not in FRAME_FACTORS:
@@ -162,11 +213,12 @@ class ArduSubMixer:
         directions = np.array(self.motor_directions, dtype=float)
         directions.setflags(write=False)
         object.__setattr__(self, "_dirs", directions)
-        object.__setattr__(self, "_factor_rows", tuple(tuple(row) for row in factors.tolist()))
-        object.__setattr__(self, "_dir_floats", tuple(directions.tolist()))
-        # The frame's mixing rule, chosen once: (roll, pitch, yaw, throttle, forward, lateral) -> mix.
-        mix = self._mix_vectored if self.frame == "vectored" else self._mix_vectored_6dof
-        object.__setattr__(self, "_mix", mix)
+        vectored = self.frame == "vectored"
+        coupling = _FORWARD_COUPLING_DIRECTION if vectored else np.zeros(n)
+        table = np.ascontiguousarray(np.column_stack([factors, directions, coupling]), dtype=float)
+        object.__setattr__(self, "_table", table)
+        object.__setattr__(self, "_frame_code", FRAME_VECTORED if vectored else FRAME_VECTORED_6DOF)
+        self.outputs(MixerInputs())  # compile (or load) the kernel now, never inside a cycle
 
     @property
     def factors(self) -> Array:
@@ -190,53 +242,25 @@ class ArduSubMixer:
     def _directions(self) -> Array:
         return self._dirs
 
+    @property
+    def kernel_table(self) -> Array:
+        """(n_motors, 8) factors, MOT_n_DIRECTION and coupling direction: :func:`mix_kernel`'s
+        table (private to the kernels; do not modify)."""
+        return self._table
+
+    @property
+    def frame_code(self) -> int:
+        """:data:`FRAME_VECTORED` or :data:`FRAME_VECTORED_6DOF`, for :func:`mix_kernel`."""
+        return self._frame_code
+
     def outputs(self, inputs: MixerInputs) -> Array:
-        """Motor outputs in [-1, 1] (index i = motor i+1) for ``inputs`` (clipped to [-1, 1])."""
-        x = [min(max(v, -1.0), 1.0) if math.isfinite(v) else 0.0 for v in (
-            float(inputs.roll), float(inputs.pitch), float(inputs.yaw), float(inputs.throttle),
-            float(inputs.forward), float(inputs.lateral))]
-        if self.frame == "vectored":  # the control loop's frame: on floats, the same operations
-            return np.array(self._mix_vectored_floats(*x))
-        mix = self._mix(*x)
-        return np.minimum(np.maximum(self._dirs * mix, -1.0), 1.0)
-
-    def _mix_vectored_floats(self, roll: float, pitch: float, yaw: float, throttle: float,
-                             forward: float, lateral: float) -> list[float]:
-        """``_mix_vectored`` then MOT_n_DIRECTION and the clamp, motor by motor on Python floats:
-        the same operations in the same order (tests/test_allocation_ardusub.py checks them
-        equal), ~3x cheaper than the array form for one vehicle."""
-        limit = max(0.0, 1.0 - self.forward_vertical_coupling * abs(throttle))
-        limited = min(max(forward, -limit), limit)
-        out = []
-        for (f0, f1, f2, f3, f4, f5), cd, d in zip(self._factor_rows, _FORWARD_COUPLING_ROWS,
-                                                   self._dir_floats, strict=True):
-            rear = cd != 0.0 and (cd < 0) == (forward < 0) and forward != 0.0
-            fwd = limited if rear else forward
-            mix = (roll * f0 + pitch * f1 + yaw * f2) + (throttle * f3 + fwd * f4 + lateral * f5)
-            out.append(min(max(d * mix, -1.0), 1.0))
+        """Motor outputs in [-1, 1] (index i = motor i+1) for ``inputs`` (clipped to [-1, 1]):
+        :func:`mix_kernel`."""
+        out = np.empty(self._table.shape[0])
+        mix_kernel(self._table, float(self.forward_vertical_coupling), self._frame_code,
+                   float(inputs.roll), float(inputs.pitch), float(inputs.yaw), float(inputs.throttle),
+                   float(inputs.forward), float(inputs.lateral), out)
         return out
-
-    def _mix_vectored(self, roll: float, pitch: float, yaw: float, throttle: float, forward: float,
-                      lateral: float) -> Array:
-        """output_armed_stabilizing_vectored: linear, with the rear thrusters' share of forward
-        limited to ``1 - MOT_FV_CPLNG_K |throttle|``; before MOT_n_DIRECTION and the clamp."""
-        F = self._factors
-        rpy = roll * F[:, 0] + pitch * F[:, 1] + yaw * F[:, 2]
-        limit = max(0.0, 1.0 - self.forward_vertical_coupling * abs(throttle))
-        cd = _FORWARD_COUPLING_DIRECTION
-        rear = (cd != 0.0) & ((cd < 0) == (forward < 0)) & (forward != 0.0)
-        fwd = np.where(rear, min(max(forward, -limit), limit), forward)
-        linear = throttle * F[:, 3] + fwd * F[:, 4] + lateral * F[:, 5]
-        return rpy + linear
-
-    def _mix_vectored_6dof(self, roll: float, pitch: float, yaw: float, throttle: float, forward: float,
-                           lateral: float) -> Array:
-        """output_armed_stabilizing_vectored_6dof: the roll/pitch/throttle and yaw/forward/lateral
-        mixes each normalised by its largest magnitude above 1; before MOT_n_DIRECTION and the clamp."""
-        F = self._factors
-        rpt = roll * F[:, 0] + pitch * F[:, 1] + throttle * F[:, 3]
-        yfl = yaw * F[:, 2] + forward * F[:, 4] + lateral * F[:, 5]
-        return rpt / max(1.0, float(np.max(np.abs(rpt)))) + yfl / max(1.0, float(np.max(np.abs(yfl))))
 
     def pwm(self, inputs: MixerInputs) -> NDArray[np.int64]:
         """PWM (us, integers 1100..1900) per motor: ``1500 + 400 * output``."""

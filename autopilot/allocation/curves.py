@@ -24,7 +24,15 @@ Conventions (all curves):
   truth.
 
 Curves are immutable; the functions broadcast over arrays and never mutate their input.
-Non-finite inputs never propagate: :func:`pwm_from_command` maps them to neutral and flags them.
+Non-finite inputs never propagate: they read as neutral (0 N, command 0), and
+:func:`pwm_from_command` maps them to neutral and flags them.
+
+The arithmetic is one set of compiled scalar kernels (:func:`curve_command`, :func:`curve_thrust`,
+``autopilot.jit``) on a curve's parameter row (:attr:`TableCurve.params`,
+:attr:`PowerLawCurve.params`; layout :data:`PARAMS_HEAD`): the curves' array methods, the
+thruster layout and the output stage's kernels all call them, so a thrust is converted by the same
+code everywhere (and, without numba, by the same code as plain Python). The table lookups are
+``np.interp``'s arithmetic (:func:`interp`), so the results equal the former NumPy form's.
 """
 
 from __future__ import annotations
@@ -38,6 +46,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from autopilot.ardusub.rc import PWM_MAX, PWM_MIN, PWM_NEUTRAL, PWM_PER_UNIT
 from autopilot.config import ConfigError, Section
+from autopilot.jit import jit
 
 Array = NDArray[np.float64]
 
@@ -48,14 +57,170 @@ DEAD_BAND_BLEND = 0.01
 """The blend thrust through a dead band, as a fraction of the smaller full-scale thrust."""
 
 
-def _blend(command: Array, thrust: Array, f_b: float, c_plus: float, c_minus: float) -> Array:
-    """Replace the inverse's jump through the dead band by straight lines from 0 to the exact
-    commands ``c_plus`` at ``+f_b`` and ``c_minus`` at ``-f_b`` (module docstring)."""
-    if f_b <= 0.0:
-        return command
-    frac = thrust * (1.0 / f_b)
-    ramp = np.where(thrust >= 0.0, c_plus * frac, -c_minus * frac)
-    return np.where(np.abs(thrust) < f_b, ramp, command)
+# --- the kernels ------------------------------------------------------------------------------
+# A curve's parameter row (float64): [kind, f_b, c+, c-, a0, a1, a2, a3, n_inv, n_fwd, tables...]
+#   kind 0 (table):     a0 = gap, a1 / a2 = the inverse's thrust clamp (N), then
+#                       inv_x[n_inv] (shifted thrusts, N), inv_y[n_inv] (PWM us),
+#                       fwd_x[n_fwd] (PWM us), fwd_y[n_fwd] (thrust N)
+#   kind 1 (power law): a0 = max_forward, a1 = max_reverse (N), a2 = exponent, a3 = dead band
+# f_b: the blend thrust through the dead band (N, 0 = none); c+ / c-: the exact commands at +-f_b.
+KIND_TABLE = 0
+KIND_POWER = 1
+_KIND, _FB, _CP, _CM, _A0, _A1, _A2, _A3, _NI, _NF = range(10)
+PARAMS_HEAD = 10
+"""Index of the first table entry in a curve's parameter row (the fields before it: above)."""
+
+
+@jit
+def interp(x: float, p: Array, ix: int, iy: int, m: int) -> float:
+    """``np.interp(x, p[ix:ix+m], p[iy:iy+m])`` for strictly increasing points, with NumPy's
+    arithmetic (``compiled_base.c``): the end values outside, the point's value on a point,
+    else ``slope * (x - x_j) + y_j``; NaN gives NaN."""
+    if x != x:
+        return x
+    left: float = p[iy]
+    if x < p[ix]:
+        return left
+    last = m - 1
+    right: float = p[iy + last]
+    if x >= p[ix + last]:
+        return right
+    lo = 0
+    hi = last
+    while hi - lo > 1:  # invariant p[ix+lo] <= x < p[ix+hi]
+        mid = (lo + hi) // 2
+        if p[ix + mid] <= x:
+            lo = mid
+        else:
+            hi = mid
+    xj: float = p[ix + lo]
+    yj: float = p[iy + lo]
+    if xj == x:
+        return yj
+    slope: float = (p[iy + lo + 1] - yj) / (p[ix + lo + 1] - xj)
+    y = slope * (x - xj) + yj
+    if y != y:  # NumPy's fallback for a non-finite slope
+        y = slope * (x - p[ix + lo + 1]) + p[iy + lo + 1]
+        if y != y and yj == p[iy + lo + 1]:
+            y = yj
+    return y
+
+
+@jit
+def _power(x: float, e: float) -> float:
+    """``x ** e`` as NumPy's array power computes it for the exponents it special-cases
+    (2: square, 1: identity, 0.5: sqrt), ``**`` otherwise."""
+    if e == 2.0:
+        return x * x
+    if e == 1.0:
+        return x
+    if e == 0.5:
+        return math.sqrt(x)
+    r: float = x ** e
+    return r
+
+
+@jit
+def _exact_command(p: Array, f: float) -> float:
+    """The curve's exact inverse at thrust ``f`` (N, finite): the command in [-1, 1]."""
+    if p[_KIND] == KIND_TABLE:
+        f = min(max(f, p[_A1]), p[_A2])
+        n_inv = int(p[_NI])
+        gap: float = p[_A0] if f > 0.0 else 0.0
+        x = f + gap  # the forward branch sits a gap to the right
+        pwm = interp(x, p, PARAMS_HEAD, PARAMS_HEAD + n_inv, n_inv)
+        if f == 0.0:
+            return 0.0
+        return (pwm - PWM_NEUTRAL) * (1.0 / PWM_PER_UNIT)
+    max_forward: float = p[_A0]
+    max_reverse: float = p[_A1]
+    band: float = p[_A3]
+    f = min(max(f, -max_reverse), max_forward)
+    full = max_forward if f > 0.0 else max(max_reverse, 1e-300)
+    c = band + (1.0 - band) * _power(abs(f) / full, 1.0 / p[_A2])
+    if f > 0.0:
+        return c
+    if f < 0.0:
+        return -c
+    return 0.0
+
+
+@jit
+def curve_command(p: Array, f: float) -> float:
+    """Normalised command (in the thruster's own sense, [-1, 1]) for the thrust ``f`` (N) of the
+    curve ``p``: the exact inverse, the straight lines from 0 to it at ``+-f_b`` inside the
+    blend band (module docstring); a non-finite ``f`` reads as 0 N, and 0 N gives exactly 0."""
+    if not math.isfinite(f):
+        f = 0.0
+    c = _exact_command(p, f)
+    f_b = p[_FB]
+    if f_b > 0.0 and abs(f) < f_b:
+        frac = f * (1.0 / f_b)
+        ramp: float = p[_CP] * frac if f >= 0.0 else -p[_CM] * frac
+        return ramp
+    return c
+
+
+@jit
+def curve_thrust(p: Array, c: float) -> float:
+    """Thrust (N) of the curve ``p`` at the normalised command ``c`` (clipped to [-1, 1]; a
+    non-finite command reads as 0): table interpolation at ``1500 + 400 c`` us, or the power law
+    ``F sign(c) ((|c| - b) / (1 - b))^p``."""
+    if not math.isfinite(c):
+        c = 0.0
+    c = min(max(c, -1.0), 1.0)
+    if p[_KIND] == KIND_TABLE:
+        n_inv = int(p[_NI])
+        n_fwd = int(p[_NF])
+        start = PARAMS_HEAD + 2 * n_inv
+        return interp(PWM_NEUTRAL + PWM_PER_UNIT * c, p, start, start + n_fwd, n_fwd)
+    band = p[_A3]
+    mag = _power(min(max((abs(c) - band) / (1.0 - band), 0.0), 1.0), p[_A2])
+    thrust: float = p[_A0] * mag if c > 0.0 else -p[_A1] * mag
+    return thrust
+
+
+@jit
+def curve_commands(p: Array, f: Array, out: Array) -> None:
+    """``out[i] = curve_command(p, f[i])`` (1-D arrays)."""
+    for i in range(f.shape[0]):
+        out[i] = curve_command(p, f[i])
+
+
+@jit
+def curve_thrusts(p: Array, c: Array, out: Array) -> None:
+    """``out[i] = curve_thrust(p, c[i])`` (1-D arrays)."""
+    for i in range(c.shape[0]):
+        out[i] = curve_thrust(p, c[i])
+
+
+def _flat(x: ArrayLike) -> tuple[Array, tuple[int, ...]]:
+    """A fresh C-contiguous float64 1-D copy of ``x`` and its shape (one kernel signature)."""
+    a = np.array(x, dtype=float)
+    return a.reshape(-1), a.shape
+
+
+def _apply(kernel: object, p: Array, x: ArrayLike) -> Array:
+    flat, shape = _flat(x)
+    out = np.empty_like(flat)
+    kernel(p, flat, out)  # type: ignore[operator]
+    return out.reshape(shape)
+
+
+def _params_row(kind: int, f_b: float, a: tuple[float, float, float, float],
+                tables: tuple[Array, ...] = (), n_inv: int = 0, n_fwd: int = 0) -> Array:
+    head = np.array([float(kind), f_b, 0.0, 0.0, *a, float(n_inv), float(n_fwd)])
+    row = np.concatenate([head, *tables]) if tables else head
+    if f_b > 0.0:  # the exact commands at +-f_b, by the kernel itself
+        row[_CP] = _exact_command(row, f_b)
+        row[_CM] = _exact_command(row, -f_b)
+    return row
+
+
+def _frozen_row(row: Array) -> Array:
+    row.setflags(write=False)
+    return row
+
 
 # --- Blue Robotics T200 data ------------------------------------------------------------------
 # Bollard thrust (kgf) against PWM (us) at 16 V, Basic ESC R3, sampled from Blue Robotics'
@@ -95,7 +260,12 @@ class ThrustCurve(Protocol):
 
     def command(self, thrust: ArrayLike, *, assume_finite: bool = False) -> Array:
         """Normalised command in [-1, 1] that gives ``thrust`` (N), clipped to the curve's range.
-        Non-finite thrusts give 0 unless ``assume_finite`` (a caller-checked fast path)."""
+        Non-finite thrusts give 0 (``assume_finite``: kept for callers; it changes nothing)."""
+        ...
+
+    @property
+    def params(self) -> Array:
+        """The kernel parameter row of :func:`curve_command` / :func:`curve_thrust`."""
         ...
 
 
@@ -120,11 +290,7 @@ class TableCurve:
     label: str = "table"
     _fwd: tuple[Array, Array] = field(init=False, repr=False, compare=False)
     _rev: tuple[Array, Array] = field(init=False, repr=False, compare=False)
-    _gap: float = field(init=False, repr=False, compare=False)
-    _inv_x: Array = field(init=False, repr=False, compare=False)
-    _inv_y: Array = field(init=False, repr=False, compare=False)
-    _f_b: float = field(init=False, repr=False, compare=False)
-    _c_pm: tuple[float, float] = field(init=False, repr=False, compare=False)
+    _params: Array = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         pwm = np.asarray(self.pwm_points, dtype=float)
@@ -152,14 +318,18 @@ class TableCurve:
         # One monotone table for the inverse: the forward branch is shifted right by a gap so
         # that thrust 0+ maps to the top of the dead band and 0- to its bottom (0 is special-cased).
         gap = 1.0 + float(fwd_f[-1] - rev_f[0])
-        object.__setattr__(self, "_gap", gap)
-        object.__setattr__(self, "_inv_x", np.concatenate([rev_f, fwd_f + gap]))
-        object.__setattr__(self, "_inv_y", np.concatenate([rev_p, fwd_p]))
+        inv_x = np.concatenate([rev_f, fwd_f + gap])
+        inv_y = np.concatenate([rev_p, fwd_p])
         banded = float(pwm[hi] - pwm[lo]) > 0.0
         f_b = DEAD_BAND_BLEND * min(float(fwd_f[-1]), float(-rev_f[0]) or float(fwd_f[-1])) if banded else 0.0
-        object.__setattr__(self, "_f_b", f_b)
-        c_pm = (float(self._exact(np.array(f_b))), float(self._exact(np.array(-f_b))))
-        object.__setattr__(self, "_c_pm", c_pm if f_b > 0 else (0.0, 0.0))
+        row = _params_row(KIND_TABLE, f_b, (gap, float(inv_x[0]), float(inv_x[-1]) - gap, 0.0),
+                          (inv_x, inv_y, pwm, f), inv_x.size, pwm.size)
+        object.__setattr__(self, "_params", _frozen_row(row))
+
+    @property
+    def params(self) -> Array:
+        """The curve's kernel parameter row (read-only; layout in the module's kernel section)."""
+        return self._params
 
     @property
     def max_forward(self) -> float:
@@ -177,26 +347,20 @@ class TableCurve:
         return float(self._rev[1][-1]), float(self._fwd[1][0])
 
     def thrust(self, command: ArrayLike) -> Array:
-        """Thrust (N) for normalised commands (``ThrustCurve.thrust``), by table interpolation."""
-        c: Array = np.minimum(np.maximum(_clean(command), -1.0), 1.0)  # np.clip's values, cheaper
-        return np.interp(PWM_NEUTRAL + PWM_PER_UNIT * c, self.pwm_points, self.thrust_points)
+        """Thrust (N) for normalised commands (``ThrustCurve.thrust``), by table interpolation
+        (:func:`curve_thrust`)."""
+        return _apply(curve_thrusts, self._params, command)
 
     @property
     def blend_thrust(self) -> float:
         """The blend thrust ``f_b`` through the dead band (N; 0 without a dead band)."""
-        return self._f_b
-
-    def _exact(self, f: Array) -> Array:
-        f = np.minimum(np.maximum(f, self._inv_x[0]), self._inv_x[-1] - self._gap)
-        pwm = np.interp(f + self._gap * (f > 0.0), self._inv_x, self._inv_y)
-        out: Array = np.where(f == 0.0, 0.0, (pwm - PWM_NEUTRAL) * (1.0 / PWM_PER_UNIT))
-        return out
+        return float(self._params[_FB])
 
     def command(self, thrust: ArrayLike, *, assume_finite: bool = False) -> Array:
-        """Normalised command for ``thrust`` (N) (``ThrustCurve.command``); 0 N gives exactly 0,
-        continuous through the dead band (module docstring)."""
-        f = np.asarray(thrust, dtype=float) if assume_finite else _clean(thrust)
-        return _blend(self._exact(f), f, self._f_b, *self._c_pm)
+        """Normalised command for ``thrust`` (N) (``ThrustCurve.command``, :func:`curve_command`);
+        0 N gives exactly 0, continuous through the dead band (module docstring). Non-finite
+        thrusts read as 0 N (``assume_finite`` is accepted for the protocol; it changes nothing)."""
+        return _apply(curve_commands, self._params, thrust)
 
 
 def t200_max_thrust(voltage: float) -> tuple[float, float]:
@@ -237,6 +401,7 @@ class PowerLawCurve:
     max_reverse: float
     exponent: float = 2.0
     dead_band: float = 0.0  # fraction of full command, [0, 1)
+    _params: Array = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.max_forward) and self.max_forward > 0):
@@ -247,37 +412,31 @@ class PowerLawCurve:
             raise ValueError(f"exponent must be > 0, got {self.exponent!r}")
         if not (0.0 <= self.dead_band < 1.0):
             raise ValueError(f"dead_band must be in [0, 1), got {self.dead_band!r}")
+        f_b = DEAD_BAND_BLEND * min(self.max_forward, self.max_reverse or self.max_forward) \
+            if self.dead_band > 0.0 else 0.0
+        row = _params_row(KIND_POWER, f_b, (float(self.max_forward), float(self.max_reverse),
+                                            float(self.exponent), float(self.dead_band)))
+        object.__setattr__(self, "_params", _frozen_row(row))
+
+    @property
+    def params(self) -> Array:
+        """The curve's kernel parameter row (read-only; layout in the module's kernel section)."""
+        return self._params
 
     def thrust(self, command: ArrayLike) -> Array:
-        """Thrust (N) for normalised commands (``ThrustCurve.thrust``)."""
-        c = np.clip(_clean(command), -1.0, 1.0)
-        mag = np.clip((np.abs(c) - self.dead_band) / (1.0 - self.dead_band), 0.0, 1.0) ** self.exponent
-        return np.where(c > 0, self.max_forward * mag, -self.max_reverse * mag)
+        """Thrust (N) for normalised commands (``ThrustCurve.thrust``, :func:`curve_thrust`)."""
+        return _apply(curve_thrusts, self._params, command)
 
     @property
     def blend_thrust(self) -> float:
         """The blend thrust ``f_b`` through the dead band (N; 0 without a dead band)."""
-        if self.dead_band <= 0.0:
-            return 0.0
-        return DEAD_BAND_BLEND * min(self.max_forward, self.max_reverse or self.max_forward)
-
-    def _exact(self, f: Array) -> Array:
-        f = np.minimum(np.maximum(f, -self.max_reverse), self.max_forward)
-        full = np.where(f > 0, self.max_forward, max(self.max_reverse, 1e-300))
-        x = (np.abs(f) / full) ** (1.0 / self.exponent)
-        c = self.dead_band + (1.0 - self.dead_band) * x
-        out: Array = np.where(f > 0, c, np.where(f < 0, -c, 0.0))
-        return out
+        return float(self._params[_FB])
 
     def command(self, thrust: ArrayLike, *, assume_finite: bool = False) -> Array:
-        """Normalised command for ``thrust`` (N) (``ThrustCurve.command``), the curve's inverse,
-        continuous through a dead band (module docstring)."""
-        f = np.asarray(thrust, dtype=float) if assume_finite else _clean(thrust)
-        f_b = self.blend_thrust
-        if f_b <= 0.0:
-            return self._exact(f)
-        c_pm = (float(self._exact(np.array(f_b))), float(self._exact(np.array(-f_b))))
-        return _blend(self._exact(f), f, f_b, *c_pm)
+        """Normalised command for ``thrust`` (N) (``ThrustCurve.command``, :func:`curve_command`),
+        the curve's inverse, continuous through a dead band (module docstring); non-finite
+        thrusts read as 0 N (``assume_finite`` changes nothing)."""
+        return _apply(curve_commands, self._params, thrust)
 
 
 def quadratic_curve(max_forward: float, max_reverse: float, dead_band: float = 0.0) -> PowerLawCurve:

@@ -35,9 +35,16 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from autopilot.allocation.curves import ThrustCurve, curve_from_section, pwm_from_command
+from autopilot.allocation.curves import (
+    ThrustCurve,
+    curve_command,
+    curve_from_section,
+    curve_thrust,
+    pwm_from_command,
+)
 from autopilot.ardusub.rc import PWM_NEUTRAL, PWM_PER_UNIT
 from autopilot.config import ConfigError, Section
+from autopilot.jit import jit
 
 Array = NDArray[np.float64]
 
@@ -50,6 +57,25 @@ ARDUSUB_FRAMES: tuple[str, ...] = ("vectored", "vectored_6dof", "none")
 
 _UNIT_TOL = 1e-3
 _DUPLICATE_POSITION_M = 1e-3
+
+
+@jit
+def layout_commands(curves: Array, directions: Array, thrusts: Array, out: Array) -> None:
+    """ESC commands (normalised, as wired) for thrusts (N): ``out[r, i] = curve_command(curves[i],
+    thrusts[r, i]) * directions[i]`` on (m, n) arrays; ``curves`` holds one curve parameter row
+    per thruster (:mod:`autopilot.allocation.curves`), ``directions`` MOT_n_DIRECTION."""
+    for r in range(thrusts.shape[0]):
+        for i in range(thrusts.shape[1]):
+            out[r, i] = curve_command(curves[i], thrusts[r, i]) * directions[i]
+
+
+@jit
+def layout_thrusts(curves: Array, directions: Array, commands: Array, out: Array) -> None:
+    """Thrusts (N) for ESC commands as wired: ``out[r, i] = curve_thrust(curves[i],
+    commands[r, i] * directions[i])`` on (m, n) arrays (the inverse of :func:`layout_commands`)."""
+    for r in range(commands.shape[0]):
+        for i in range(commands.shape[1]):
+            out[r, i] = curve_thrust(curves[i], commands[r, i] * directions[i])
 
 
 @dataclass(frozen=True)
@@ -80,17 +106,19 @@ class ThrusterLayout:
     thrusters: tuple[Thruster, ...]
     frame: str = "none"
     source: str = ""
-    _groups: tuple[tuple[ThrustCurve, NDArray[np.intp]], ...] = field(init=False, repr=False, compare=False)
+    _curves: Array = field(init=False, repr=False, compare=False)
     _directions: Array = field(init=False, repr=False, compare=False)
     _wrench: Array = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
-        # Thrusters sharing an (equal) curve are converted in one vectorised call.
-        groups: dict[ThrustCurve, list[int]] = {}
-        for i, t in enumerate(self.thrusters):
-            groups.setdefault(t.curve, []).append(i)
-        packed = tuple((c, np.array(ix, dtype=np.intp)) for c, ix in groups.items())
-        object.__setattr__(self, "_groups", packed)
+        # One curve parameter row per thruster (zero-padded to the longest): the kernels' table.
+        rows = [np.asarray(t.curve.params, dtype=float) for t in self.thrusters]
+        width = max((r.size for r in rows), default=0)
+        curves = np.zeros((len(rows), width))
+        for i, r in enumerate(rows):
+            curves[i, :r.size] = r
+        curves.setflags(write=False)
+        object.__setattr__(self, "_curves", curves)
         dirs = np.array([float(t.motor_direction) for t in self.thrusters])
         dirs.setflags(write=False)
         object.__setattr__(self, "_directions", dirs)
@@ -129,28 +157,33 @@ class ThrusterLayout:
         """The rows of :meth:`wrench_matrix` for ``axes`` (names from :data:`AXES`)."""
         return self.wrench_matrix()[[axis_index(a) for a in axes]]
 
+    @property
+    def curve_table(self) -> Array:
+        """The thrusters' curve parameter rows (n, width), read-only: what the kernels read."""
+        return self._curves
+
+    def _convert(self, kernel: object, values: ArrayLike) -> Array:
+        a = np.array(values, dtype=float)  # a fresh C-contiguous copy: one kernel signature
+        n = len(self.thrusters)
+        if a.ndim == 0:  # one value for every thruster
+            a = np.full(n, float(a))
+        flat = a.reshape(-1, n)
+        out = np.empty_like(flat)
+        kernel(self._curves, self._directions, flat, out)  # type: ignore[operator]
+        return out.reshape(a.shape)
+
     def thruster_commands(self, thrusts: ArrayLike, *, assume_finite: bool = False) -> Array:
-        """Normalised ESC commands (n,) for thrusts (N): each thruster's curve inverse, times its
-        ``motor_direction`` (so ``PWM = 1500 + 400 * command`` drives the ESC as wired).
-        Non-finite thrusts give neutral, unless ``assume_finite`` (caller-checked fast path)."""
-        f = np.asarray(thrusts, dtype=float)
-        if len(self._groups) == 1:  # one curve for all thrusters: no gather/scatter
-            return self._groups[0][0].command(f, assume_finite=assume_finite) * self._directions
-        c = np.empty_like(f)
-        for curve, ix in self._groups:
-            c[..., ix] = curve.command(f[..., ix], assume_finite=assume_finite)
-        return c * self._directions
+        """Normalised ESC commands (..., n) for thrusts (N, shape (..., n)): each thruster's curve
+        inverse, times its ``motor_direction`` (so ``PWM = 1500 + 400 * command`` drives the ESC
+        as wired; :func:`layout_commands`). Non-finite thrusts give neutral (``assume_finite``
+        is kept for callers and changes nothing)."""
+        return self._convert(layout_commands, thrusts)
 
     def thrusts_from_commands(self, commands: ArrayLike) -> Array:
         """Thrusts (N) that ESC commands (normalised, as wired) produce: the forward model of the
-        motors, e.g. for a plant fed with ArduSub's outputs ``(PWM - 1500) / 400``."""
-        c = np.asarray(commands, dtype=float) * self._directions
-        if len(self._groups) == 1:
-            return self._groups[0][0].thrust(c)
-        f = np.empty_like(c)
-        for curve, ix in self._groups:
-            f[..., ix] = curve.thrust(c[..., ix])
-        return f
+        motors, e.g. for a plant fed with ArduSub's outputs ``(PWM - 1500) / 400``
+        (:func:`layout_thrusts`)."""
+        return self._convert(layout_thrusts, commands)
 
     def thrusts_from_pwm(self, pwm: ArrayLike) -> Array:
         """Thrusts (N) for ESC pulse widths (us) per thruster (non-finite pulses = neutral)."""

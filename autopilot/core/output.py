@@ -26,6 +26,17 @@ Depth (docs/control-law.md, heave channel; config ``control.depth``):
 - ``depth-hold`` (ALT_HOLD, :class:`DepthHoldOutput`): surge/sway forces as forward/lateral sticks
   (as MANUAL), the kinematic law's r_c as a yaw-rate stick and the heave law's climb rate
   (-w_c) as a throttle stick, both through ArduSub's stick scaling (``autopilot.ardusub.sticks``).
+
+Speed (issue 12): a stage's arithmetic for one cycle (the mixer inverse, the pilot gain and the
+direction-keeping stick scale, the throttle for a heave force, the message's integers and
+resolution, ArduSub's mix of what is sent, the thrust curves and the achieved wrench) is one
+compiled kernel (:func:`mixer_stage_kernel`, :func:`passthrough_kernel`; ``autopilot.jit``) on
+tables built with the stage; the Python ``setpoint`` only calls it, builds the message from its
+integers (the same MANUAL_CONTROL / RC_CHANNELS_OVERRIDE ``autopilot.link.encode`` builds from
+those sticks) and packs the :class:`Setpoint`. ArduSub's stick functions
+(``autopilot.ardusub.sticks``) are tabulated once per stage over every MANUAL_CONTROL integer, and
+their inverses are searched in the kernel on those tables (the same bisection and tie rule as
+``sticks._search``, so the same integers).
 """
 
 from __future__ import annotations
@@ -42,19 +53,252 @@ from autopilot.allocation import AllocationResult, Allocator
 from autopilot.allocation.ardusub import (
     HORIZONTAL_INPUTS,
     INPUTS,
+    MIX_DIR,
     ArduSubMixer,
     MixerInputs,
+    mix_kernel,
     mixer_for_layout,
 )
+from autopilot.allocation.curves import curve_command, curve_thrust
 from autopilot.ardusub import outputs, rc
 from autopilot.ardusub import sticks as sticks_module
 from autopilot.ardusub.modes import ArduSubMode
 from autopilot.control.heave import HeaveModel
+from autopilot.jit import jit
 from autopilot.link import encode
 from autopilot.state import Command
 from autopilot.vehicle import VehicleModel
 
 Array = NDArray[np.float64]
+
+# --- the kernels ------------------------------------------------------------------------------
+# A stage's per-thruster table ``A`` (one row per thruster, layout order), columns:
+#   [inverse (3): the mixer's horizontal inverse, commands -> forward, lateral, yaw |
+#    Z row of the wrench matrix | lo, hi (N) | MOT_n_DIRECTION | ArduSub motor index (MOTn - 1;
+#    -1 = not on the mixer) | B_c column (k: the controlled axes' wrench rows) | curve row]
+_A_INV = 0
+_A_Z = 3
+_A_LO = 4
+_A_HI = 5
+_A_DIR = 6
+_A_MOTOR = 7
+_A_BC = 8
+# A stage's mixer table ``M``: the mixer's kernel table (n_motors rows: factors, direction,
+# coupling; ``autopilot.allocation.ardusub``) and a last row of the stage's constants:
+_M_GAIN, _M_QUANTUM, _M_FVC, _M_FRAME, _M_RC, _M_K = range(6)
+
+
+@jit
+def stick_search(table: Array, first: int, wanted: float) -> tuple[int, float, bool]:
+    """``autopilot.ardusub.sticks._search`` on a tabulated stick function: ``table[i]`` is the
+    image of the integer ``first + i`` (monotone non-decreasing). The integer whose image is
+    closest to ``wanted`` (the lower one on a tie), its image, and whether ``wanted`` lies
+    beyond the table's ends (by more than 1e-12)."""
+    last = table.shape[0] - 1
+    f_lo: float = table[0]
+    f_hi: float = table[last]
+    if wanted <= f_lo:
+        return first, f_lo, wanted < f_lo - 1e-12
+    if wanted >= f_hi:
+        return first + last, f_hi, wanted > f_hi + 1e-12
+    a = 0
+    b = last
+    while b - a > 1:  # invariant table[a] < wanted <= table[b]
+        m = (a + b) // 2
+        if table[m] < wanted:
+            a = m
+        else:
+            b = m
+    best = a if abs(table[a] - wanted) <= abs(table[b] - wanted) else b
+    achieved: float = table[best]
+    return first + best, achieved, False
+
+
+@jit
+def mixer_inputs_kernel(A: Array, commands: Array, out: Array) -> None:
+    """[forward, lateral, yaw] in [-1, 1] whose ArduSub mix reproduces the ESC ``commands``
+    (layout order): the precomputed inverse of the mixer in output space (``express_allocation``,
+    ``autopilot.allocation.ardusub``), clipped."""
+    n = commands.shape[0]
+    for r in range(3):
+        acc = 0.0
+        for i in range(n):
+            acc += A[i, _A_INV + r] * commands[i]
+        out[r] = min(max(acc, -1.0), 1.0)
+
+
+@jit
+def thrusts_of_mix(A: Array, M: Array, roll: float, pitch: float, yaw: float, throttle: float, forward: float,
+                   lateral: float, motors: Array, thrusts: Array) -> None:
+    """Thrust per thruster (N, layout order) that ArduSub's mix of the inputs produces: the
+    mixer's motor outputs (:func:`mix_kernel`, into the scratch ``motors``), each thruster's
+    output as wired (0 off the mixer) through its thrust curve."""
+    nm = M.shape[0] - 1
+    K = M[nm]
+    mix_kernel(M[:nm], K[_M_FVC], int(K[_M_FRAME]), roll, pitch, yaw, throttle, forward, lateral, motors)
+    curve = _A_BC + int(K[_M_K])
+    for i in range(thrusts.shape[0]):
+        m = int(A[i, _A_MOTOR])
+        c = motors[m] if m >= 0 else 0.0
+        thrusts[i] = curve_thrust(A[i, curve:], c * A[i, _A_DIR])
+
+
+@jit
+def throttle_for_heave_kernel(A: Array, M: Array, Z: float) -> float:
+    """The motor library's throttle input (positive up; unclipped) whose mix gives the heave force
+    ``Z`` (N, body FRD z, positive down): the minimum-norm vertical thrusts for Z, their ESC
+    commands through the thrust curves, ArduSub's throttle factors inverted (the mean over the
+    motors that have one), times how far past the limits the thrusts were (>= 1)."""
+    n = A.shape[0]
+    nm = M.shape[0] - 1
+    curve = _A_BC + int(M[nm, _M_K])
+    norm = 0.0
+    for i in range(n):
+        norm += A[i, _A_Z] * A[i, _A_Z]
+    if norm <= 0.0 or not math.isfinite(Z):
+        return 0.0
+    per = Z / norm
+    over = -math.inf
+    for i in range(n):
+        f = A[i, _A_Z] * per
+        if f > 0.0:
+            over = max(over, f / max(A[i, _A_HI], 1e-12))
+        elif f < 0.0:
+            over = max(over, f / min(A[i, _A_LO], -1e-12))
+        else:
+            over = max(over, 0.0)
+    total = 0.0
+    used = 0
+    for j in range(nm):  # motor order, as ArduSub's mean over its motors
+        factor = M[j, MIX_DIR] * M[j, 3]  # MOT_n_DIRECTION times the throttle factor
+        if factor == 0.0:
+            continue
+        out = 0.0
+        for i in range(n):
+            if int(A[i, _A_MOTOR]) == j:
+                f = min(max(A[i, _A_Z] * per, A[i, _A_LO]), A[i, _A_HI])
+                out = curve_command(A[i, curve:], f) * A[i, _A_DIR]
+        total += out / factor
+        used += 1
+    throttle = total / used if used > 0 else 0.0
+    return throttle * max(1.0, over)
+
+
+@jit
+def _message_int(v: float, rc_message: bool) -> int:
+    """A stick ``v`` in [-1, 1] as its message integer, as ``autopilot.link.encode`` rounds it:
+    the RC override's PWM ``round(1500 + 400 v)`` us in 1100..1900, or MANUAL_CONTROL's
+    ``round(1000 v)`` in +-1000."""
+    if rc_message:
+        return min(max(round(rc.PWM_NEUTRAL + rc.PWM_PER_UNIT * v), rc.PWM_MIN), rc.PWM_MAX)
+    return min(max(round(v * rc.MANUAL_XYR_LIMIT), -rc.MANUAL_XYR_LIMIT), rc.MANUAL_XYR_LIMIT)
+
+
+@jit
+def mixer_stage_kernel(commands: Array, ok: bool, heave: bool, Z: float, A: Array, M: Array, z_table: Array,
+                       out: Array) -> tuple[bool, bool, int, int, int, int]:
+    """One MANUAL_CONTROL / RC override setpoint (module docstring) for an allocation's ESC
+    ``commands`` (``ok``: usable; else neutral sticks) and, when ``heave``, the heave force ``Z``
+    (N, body FRD z) as the throttle stick: the mixer inputs (:func:`mixer_inputs_kernel`)
+    divided by the pilot gain, all three scaled by one factor if one passes full deflection
+    (the wrench's direction kept); the throttle input for Z (:func:`throttle_for_heave_kernel`)
+    as the closest MANUAL_CONTROL z on ``z_table`` (:func:`stick_search`); the message integers
+    (MANUAL_CONTROL x, y, r in +-1000, or the RC channels' PWM in us); the sticks at the message's
+    resolution and ArduSub's mix of them (times the gain) as thrusts and the achieved wrench
+    (N, N m, body FRD, on the k controlled axes) and heave force (N).
+
+    ``out`` = [sent forward, lateral, yaw | thrusts (n) | achieved (k) | heave (1) | scratch
+    (n_motors)]. Returns (scaled, limited, x, y, r, z): x, y, r the message's integers for
+    forward, lateral, yaw; z the MANUAL_CONTROL throttle (500 = neutral)."""
+    n = commands.shape[0]
+    nm = M.shape[0] - 1
+    gain = M[nm, _M_GAIN]
+    quantum = M[nm, _M_QUANTUM]
+    k = int(M[nm, _M_K])
+    x = out[0:3]
+    scaled = False
+    if ok:
+        mixer_inputs_kernel(A, commands, x)
+        peak = 0.0
+        finite = True
+        for r in range(3):
+            x[r] = x[r] / gain
+            finite = finite and math.isfinite(x[r])
+            peak = max(peak, abs(x[r]))
+        if not finite:  # never from an allocation; a NaN makes the whole message neutral
+            for r in range(3):
+                x[r] = 0.0
+        elif peak > 1.0:
+            for r in range(3):
+                x[r] = x[r] / peak
+            scaled = True
+    else:
+        for r in range(3):
+            x[r] = 0.0
+    z = rc.MANUAL_Z_NEUTRAL
+    throttle = 0.0
+    limited = False
+    if heave and ok:
+        wanted = throttle_for_heave_kernel(A, M, Z)
+        if math.isfinite(wanted) and wanted != 0.0:
+            z, throttle, limited = stick_search(z_table, rc.MANUAL_Z_MIN, wanted)
+        else:
+            throttle = z_table[rc.MANUAL_Z_NEUTRAL - rc.MANUAL_Z_MIN]
+    rc_message = M[nm, _M_RC] != 0.0
+    i_forward = _message_int(x[0], rc_message)
+    i_lateral = _message_int(x[1], rc_message)
+    i_yaw = _message_int(x[2], rc_message)
+    for r in range(3):
+        x[r] = round(x[r] / quantum) * quantum  # ArduSub mixes what it receives
+    thrusts = out[3:3 + n]
+    thrusts_of_mix(A, M, 0.0, 0.0, x[2] * gain, throttle, x[0] * gain, x[1] * gain, out[4 + n + k:], thrusts)
+    for j in range(k):
+        acc = 0.0
+        for i in range(n):
+            acc += A[i, _A_BC + j] * thrusts[i]
+        out[3 + n + j] = acc
+    acc = 0.0
+    for i in range(n):
+        acc += A[i, _A_Z] * thrusts[i]
+    out[3 + n + k] = acc
+    return scaled, limited, i_forward, i_lateral, i_yaw, z
+
+
+@jit
+def passthrough_kernel(pwm: NDArray[np.int64], ok: bool, A: Array, channels: NDArray[np.int64], out: Array,
+                       raw: NDArray[np.int64]) -> None:
+    """What the thrusters make of integer pulses ``pwm`` (us; neutral when not ``ok``): the
+    thrust (N) of each, ``out[:n]``, through its curve at ``(PWM - 1500) / 400`` as wired, and
+    the achieved wrench on the k controlled axes (body FRD), ``out[n:]`` (k = its length); each
+    pulse, within 1100..1900 us, on its RC channel (1-based ``channels``) of the override's
+    ``raw`` channels (the others left as given)."""
+    n = pwm.shape[0]
+    k = out.shape[0] - n
+    curve = _A_BC + k
+    for i in range(n):
+        p = pwm[i] if ok else rc.PWM_NEUTRAL
+        raw[channels[i] - 1] = min(max(p, rc.PWM_MIN), rc.PWM_MAX)
+        c = (p - rc.PWM_NEUTRAL) / rc.PWM_PER_UNIT
+        out[i] = curve_thrust(A[i, curve:], c * A[i, _A_DIR])
+    for j in range(k):
+        acc = 0.0
+        for i in range(n):
+            acc += A[i, _A_BC + j] * out[i]
+        out[n + j] = acc
+
+
+def _stage_table(allocator: Allocator, inverse: Array | None, motor_of: list[int]) -> Array:
+    """The per-thruster table ``A`` of a stage (columns ``_A_*``)."""
+    layout = allocator.layout
+    n = len(layout.thrusters)
+    inv = np.zeros((3, n)) if inverse is None else inverse
+    Bc = layout.allocation_matrix(allocator.axes)
+    return np.ascontiguousarray(np.column_stack([
+        inv.T, layout.wrench_matrix()[2], layout.lower, layout.upper, layout.motor_directions,
+        np.asarray(motor_of, dtype=float), Bc.T, layout.curve_table]), dtype=float)
+
+
+_RC_IGNORE_ALL = (rc.RC_IGNORE,) * rc.RC_OVERRIDE_CHANNELS
 
 
 @dataclass(frozen=True)
@@ -80,6 +324,18 @@ class Setpoint:
     achieved_heave_rate: float | None = None
     """``depth-hold``: the heave velocity (m/s, NED down) ArduSub takes from the sent throttle
     stick (its depth target moves at it); None for the other outputs."""
+
+    @classmethod
+    def _of(cls, message: mavlink2.MAVLink_message | None, achieved_tau: Array, values: tuple[float, ...],
+            thrusts: Array, scaled: bool, allocation: AllocationResult | None, saturated: bool,
+            achieved_heave: float) -> Setpoint:
+        """A setpoint from the stage's checked values without the frozen ``__init__``'s per-field
+        ``object.__setattr__``: the hot path's constructor."""
+        sp = object.__new__(cls)
+        sp.__dict__.update(message=message, achieved_tau=achieved_tau, values=values, thrusts=thrusts,
+                           scaled=scaled, allocation=allocation, saturated=saturated,
+                           achieved_heave=achieved_heave, achieved_heave_rate=None)
+        return sp
 
 
 class _OutputStage:
@@ -133,15 +389,57 @@ class _MixerOutput(_OutputStage):
         factors = self.mixer.factors[:, cols]
         rows = np.any(factors != 0.0, axis=1)
         self._inverse = np.linalg.pinv(factors[rows]) @ (dirs[rows, None] * to_motor[rows])
+        motor_of = [t.motor - 1 if t.motor is not None and t.motor <= n_motors else -1
+                    for t in self.layout.thrusters]
+        self._A = _stage_table(allocator, self._inverse, motor_of)
+        self._n = len(self.layout.thrusters)
+        self._k = len(allocator.axes)
+        self._zero_commands = np.zeros(self._n)
+        self._zero_commands.setflags(write=False)
+        self._out_len = 4 + self._n + self._k + n_motors
+        self._z_table = np.zeros(1)
+        self._M = np.zeros((n_motors + 1, 8))
+        self._prepare()
+
+    def _prepare(self) -> None:
+        """The constants and the throttle table from the gain (again when a subclass sets its
+        gain), then every kernel compiled (or loaded) now, never inside a cycle."""
+        K = np.zeros(8)
+        K[_M_GAIN] = self.gain
+        K[_M_QUANTUM] = self.quantum
+        K[_M_FVC] = self.mixer.forward_vertical_coupling
+        K[_M_FRAME] = self.mixer.frame_code
+        K[_M_RC] = 1.0 if self._rc_message else 0.0
+        K[_M_K] = self._k
+        self._M = np.ascontiguousarray(np.vstack([self.mixer.kernel_table, K]), dtype=float)
+        params = self._stick_params
+        self._z_table = np.array([sticks_module.manual_throttle(z, params)
+                                  for z in range(rc.MANUAL_Z_MIN, rc.MANUAL_Z_MAX + 1)], dtype=float)
+        self._neutral = None
+        zero = self.allocator.allocate(np.zeros(len(self.allocator.axes)))
+        writable = np.array(zero.commands)  # both kinds of array a caller may hand in
+        for commands in (zero.commands, writable):
+            mixer_stage_kernel(commands, True, True, 1.0, self._A, self._M, self._z_table,
+                               np.empty(self._out_len))
+            mixer_inputs_kernel(self._A, commands, np.empty(3))
+
+    _rc_message = True
+    """The message: RC_CHANNELS_OVERRIDE (its integers are PWM) or MANUAL_CONTROL (False)."""
 
     def _thrusts_from_inputs(self, inputs: MixerInputs) -> Array:
         """Thrust per thruster (N, layout order) that ArduSub's mix of ``inputs`` produces."""
-        return self.layout.thrusts_from_commands(self._to_layout @ self.mixer.outputs(inputs))
+        thrusts = np.empty(self._n)
+        thrusts_of_mix(self._A, self._M, float(inputs.roll),
+                       float(inputs.pitch), float(inputs.yaw), float(inputs.throttle), float(inputs.forward),
+                       float(inputs.lateral), np.empty(self.mixer.n_motors), thrusts)
+        return thrusts
 
     def mixer_inputs(self, result: AllocationResult) -> Array:
         """[forward, lateral, yaw] in [-1, 1] whose ArduSub mix reproduces the allocation's
-        motor outputs (the precomputed form of ``express_allocation``)."""
-        return np.minimum(np.maximum(self._inverse @ result.commands, -1.0), 1.0)  # np.clip, cheaper
+        motor outputs (the precomputed form of ``express_allocation``; :func:`mixer_inputs_kernel`)."""
+        out = np.empty(3)
+        mixer_inputs_kernel(self._A, result.commands, out)
+        return out
 
     def sticks(self, result: AllocationResult) -> tuple[Array, bool]:
         """Forward, lateral, yaw in [-1, 1] as sent (after the pilot gain), and whether scaled."""
@@ -151,9 +449,6 @@ class _MixerOutput(_OutputStage):
             return x / peak, True
         return x, False
 
-    def _encode(self, sticks: Array) -> mavlink2.MAVLink_message:
-        raise NotImplementedError
-
     def _heave_row(self) -> Array:
         row: Array = self.layout.wrench_matrix()[2]
         return row
@@ -161,57 +456,41 @@ class _MixerOutput(_OutputStage):
     def throttle_for_heave(self, Z: float) -> float:
         """The motor library's throttle input (positive up; unclipped) whose mix gives the heave
         force Z (N, body FRD z, positive down): the minimum-norm vertical thrusts for Z, their ESC
-        commands through the thrust curves, then ArduSub's throttle factors inverted."""
-        row = self._heave_row()
-        norm = float(row @ row)
-        if norm <= 0.0 or not math.isfinite(Z):
-            return 0.0
-        thrusts = row * (Z / norm)
-        lo, hi = self.layout.lower, self.layout.upper
-        over = float(np.max(np.where(thrusts > 0, thrusts / np.maximum(hi, 1e-12),
-                                     np.where(thrusts < 0, thrusts / np.minimum(lo, -1e-12), 0.0))))
-        commands = self.layout.thruster_commands(np.clip(thrusts, lo, hi))
-        outputs_m = self._to_layout.T @ commands
-        factor = (np.asarray(self.mixer.motor_directions, dtype=float)
-                  * self.mixer.factors[:, INPUTS.index("throttle")])
-        used = factor != 0.0
-        throttle = float(np.mean(outputs_m[used] / factor[used])) if np.any(used) else 0.0
-        return throttle * max(1.0, over)   # beyond the limits: a value past full, flagged by the caller
+        commands through the thrust curves, then ArduSub's throttle factors inverted
+        (:func:`throttle_for_heave_kernel`)."""
+        return float(throttle_for_heave_kernel(self._A, self._M, float(Z)))
 
     def setpoint(self, result: AllocationResult | None, heave: float | None = None) -> Setpoint:
         """The message for ``result`` (and the heave force ``heave``, N body FRD z, as the
         throttle stick when given) and the body FRD wrench (N, N, N m) ArduSub's mix of it
-        produces; neutral sticks (zero wrench) when there is no usable allocation."""
-        if result is None or not result.ok:
-            sticks, scaled = np.zeros(3), False
-        else:
-            sticks, scaled = self.sticks(result)
-        z_stick, throttle, limited = rc.MANUAL_Z_NEUTRAL, 0.0, False
-        if heave is not None and result is not None and result.ok:
-            choice = sticks_module.manual_z_for_throttle(self.throttle_for_heave(heave), self._stick_params)
-            z_stick, throttle, limited = choice.value, choice.achieved, choice.limited
-        msg = self._encode_with_throttle(sticks, z_stick)
-        # ArduSub mixes what it receives: the sticks at the message's resolution.
-        sent = np.round(sticks / self.quantum) * self.quantum
-        f, lat, yaw = (float(v) * self.gain for v in sent)
-        thrusts = self._thrusts_from_inputs(MixerInputs(yaw=yaw, throttle=throttle, forward=f, lateral=lat))
-        saturated = scaled or limited or (result is not None and result.ok and result.saturated)
-        values = tuple(float(v) for v in sent)
+        produces; neutral sticks (zero wrench) when there is no usable allocation
+        (:func:`mixer_stage_kernel`)."""
+        ok = result is not None and result.ok
+        commands = result.commands if result is not None else self._zero_commands
+        out = np.empty(self._out_len)
+        scaled, limited, x, y, r, z = mixer_stage_kernel(
+            commands, ok, heave is not None, 0.0 if heave is None else float(heave), self._A, self._M,
+            self._z_table, out)
+        n, k = self._n, self._k
+        values = tuple(out[:3].tolist())
         if heave is not None:
-            values += ((z_stick - rc.MANUAL_Z_NEUTRAL) / rc.MANUAL_Z_NEUTRAL,)
-        return Setpoint(msg, self._matrix @ thrusts, values, thrusts, scaled,
-                        allocation=result, saturated=saturated,
-                        achieved_heave=float(self._heave_row() @ thrusts))
+            values += ((z - rc.MANUAL_Z_NEUTRAL) / rc.MANUAL_Z_NEUTRAL,)
+        saturated = scaled or limited or (ok and result is not None and result.saturated)
+        return Setpoint._of(self._message(x, y, r, z), out[3 + n:3 + n + k], values, out[3:3 + n], scaled,
+                            result, saturated, float(out[3 + n + k]))
 
     @property
     def _stick_params(self) -> sticks_module.StickParams:
         return sticks_module.StickParams(gain=self.gain)
 
-    def _encode_with_throttle(self, sticks: Array, z: int) -> mavlink2.MAVLink_message:
+    def _message(self, x: int, y: int, r: int, z: int) -> mavlink2.MAVLink_message:
+        """RC_CHANNELS_OVERRIDE ch5/ch6/ch4 = ``x``/``y``/``r`` (PWM us, in range); no throttle."""
         if z != rc.MANUAL_Z_NEUTRAL:
             raise ValueError(f"{type(self).__name__} sends no throttle: the heave channel needs "
                              "ardusub-manual")
-        return self._encode(sticks)
+        raw = list(_RC_IGNORE_ALL)
+        raw[rc.RC_YAW - 1], raw[rc.RC_FORWARD - 1], raw[rc.RC_LATERAL - 1] = r, x, y
+        return mavlink2.MAVLink_rc_channels_override_message(self.target_system, self.target_component, *raw)
 
 
 class ManualControlOutput(_MixerOutput):
@@ -222,26 +501,22 @@ class ManualControlOutput(_MixerOutput):
         gain = float(pilot_gain)
         if not (math.isfinite(gain) and 0.0 < gain <= 1.0):
             raise ValueError(f"pilot_gain must be a number in (0, 1], got {pilot_gain!r}")
-        super().__init__(allocator, target_system, target_component)
         self.gain = gain
+        super().__init__(allocator, target_system, target_component)
 
     quantum = 1.0 / rc.MANUAL_XYR_LIMIT
     """MANUAL_CONTROL carries x, y, r as integers in +-1000."""
 
-    def _encode(self, sticks: Array) -> mavlink2.MAVLink_message:
-        return self._encode_with_throttle(sticks, rc.MANUAL_Z_NEUTRAL)
+    _rc_message = False
 
-    def _encode_with_throttle(self, sticks: Array, z: int) -> mavlink2.MAVLink_message:
-        f, lat, yaw = (float(v) for v in sticks)
-        return encode.manual_control(self.target_system, f, lat, yaw, z=z).message
+    def _message(self, x: int, y: int, r: int, z: int) -> mavlink2.MAVLink_message:
+        """MANUAL_CONTROL from the kernel's integers (in range by construction): the message
+        ``encode.manual_control`` builds for those sticks (x forward, y lateral, r yaw, z throttle)."""
+        return mavlink2.MAVLink_manual_control_message(self.target_system, x, y, z, r, 0)
 
 
 class RcOverrideOutput(_MixerOutput):
     """RC_CHANNELS_OVERRIDE ch4/5/6 (yaw, forward, lateral); ArduSub applies no pilot gain there."""
-
-    def _encode(self, sticks: Array) -> mavlink2.MAVLink_message:
-        return encode.rc_override(self.target_system, self.target_component,
-                                  *(float(v) for v in sticks)).message
 
 
 class PassthroughOutput(_OutputStage):
@@ -259,23 +534,31 @@ class PassthroughOutput(_OutputStage):
         self.layout = encode.PassthroughLayout(tuple(self._channel_of))
         self.target_system = target_system
         self.target_component = target_component
+        self._A = _stage_table(allocator, None, [-1] * len(motors))
+        self._n = len(motors)
+        self._k = len(allocator.axes)
+        self._neutral_pwm = np.full(self._n, rc.PWM_NEUTRAL, dtype=np.int64)
+        self._channels = np.array(self._channel_of, dtype=np.int64)
+        self._raw = np.full(rc.RC_OVERRIDE_CHANNELS, rc.RC_IGNORE, dtype=np.int64)
+        zero = allocator.allocate(np.zeros(len(allocator.axes)))
+        for pwm in (zero.pwm, self._neutral_pwm):  # compile (or load) now, never inside a cycle
+            passthrough_kernel(pwm, True, self._A, self._channels, np.empty(self._n + self._k),
+                               self._raw.copy())
 
     def setpoint(self, result: AllocationResult | None) -> Setpoint:
         """The PWM message (us per channel) for ``result`` and its body FRD wrench (N, N, N m);
-        neutral PWM (zero wrench) when there is no usable allocation."""
-        if result is None or not result.ok:
-            pwm = [rc.PWM_NEUTRAL] * len(self._channel_of)
-            achieved = np.zeros(3)
-            thrusts = np.zeros(len(self._channel_of))
-        else:
-            pwm = [int(p) for p in result.pwm]
-            # what the thrusters make of the integer pulses (the dead-band blend, rounding)
-            thrusts = self.allocator.layout.thrusts_from_pwm(np.asarray(pwm, dtype=float))
-            achieved = self.allocator.allocation_matrix @ thrusts
-        enc = encode.passthrough_pwm(self.target_system, self.target_component, self.layout, pwm)
-        saturated = result is not None and result.ok and result.saturated
-        return Setpoint(enc.message, achieved, tuple(float(p) for p in pwm), thrusts, allocation=result,
-                        saturated=saturated)
+        neutral PWM (zero wrench) when there is no usable allocation (:func:`passthrough_kernel`)."""
+        ok = result is not None and result.ok
+        pwm = result.pwm if ok and result is not None else self._neutral_pwm
+        out = np.empty(self._n + self._k)
+        raw = self._raw.copy()
+        # what the thrusters make of the integer pulses (the dead-band blend, rounding)
+        passthrough_kernel(pwm, ok, self._A, self._channels, out, raw)
+        msg = mavlink2.MAVLink_rc_channels_override_message(self.target_system, self.target_component,
+                                                            *raw.tolist())
+        saturated = ok and result is not None and result.saturated
+        return Setpoint._of(msg, out[self._n:], tuple(map(float, pwm.tolist())), out[:self._n], False, result,
+                            saturated, 0.0)
 
 
 OutputStage = ManualControlOutput | RcOverrideOutput | PassthroughOutput
@@ -493,7 +776,31 @@ class DepthHoldOutput:
         self.model = model
         self.heave_model = heave_model
         self.valid_modes: frozenset[int] | None = frozenset({int(ArduSubMode.ALT_HOLD)})
+        # ArduSub's yaw-rate and climb-rate targets of every MANUAL_CONTROL r and z, searched by
+        # stick_search (the same choices as sticks.manual_r_for_yaw_rate / manual_z_for_climb_rate)
+        p = self.params
+        self._r_table = np.array([sticks_module.yaw_rate_for_manual_r(r, p)
+                                  for r in range(-rc.MANUAL_XYR_LIMIT, rc.MANUAL_XYR_LIMIT + 1)], dtype=float)
+        self._climb_table = np.array([sticks_module.climb_rate_for_manual_z(z, p)
+                                      for z in range(rc.MANUAL_Z_MIN, rc.MANUAL_Z_MAX + 1)], dtype=float)
+        self._yaw_stick(0.1)  # compile (or load) the search now, never inside a cycle
         self._neutral = self._build(np.zeros(3), 0, rc.MANUAL_Z_NEUTRAL, 0.0, 0.0, None, False)
+
+    def _yaw_stick(self, rate: float) -> sticks_module.StickChoice:
+        """``sticks.manual_r_for_yaw_rate`` on the table: the r (+-1000) for a yaw rate (rad/s)."""
+        w = float(rate)
+        if not math.isfinite(w) or w == 0.0:
+            return sticks_module.StickChoice(0, 0.0, False)
+        return sticks_module.StickChoice(*stick_search(self._r_table, -rc.MANUAL_XYR_LIMIT, w))
+
+    def _climb_stick(self, climb: float) -> sticks_module.StickChoice:
+        """``sticks.manual_z_for_climb_rate`` on the table: the z (0..1000) for a climb rate (m/s, up)."""
+        c = float(climb)
+        if not math.isfinite(c) or c == 0.0:
+            neutral = rc.MANUAL_Z_NEUTRAL
+            achieved = float(self._climb_table[neutral - rc.MANUAL_Z_MIN])
+            return sticks_module.StickChoice(neutral, achieved, False)
+        return sticks_module.StickChoice(*stick_search(self._climb_table, rc.MANUAL_Z_MIN, c))
 
     def _build(self, xy: Array, r: int, z: int, yaw_rate: float, climb: float,
                allocation: AllocationResult | None, saturated: bool) -> Setpoint:
@@ -525,9 +832,9 @@ class DepthHoldOutput:
         if scaled:
             x = x / peak
         r_c = float(np.asarray(command.velocity, dtype=float).reshape(-1)[2])
-        yaw = sticks_module.manual_r_for_yaw_rate(r_c, self.params)
+        yaw = self._yaw_stick(r_c)
         climb_wanted = 0.0 if command.heave is None else command.heave.climb_rate
-        climb = sticks_module.manual_z_for_climb_rate(climb_wanted, self.params)
+        climb = self._climb_stick(climb_wanted)
         saturated = scaled or yaw.limited or climb.limited or (allocation.ok and allocation.saturated)
         return self._build(np.array([x[0], x[1], 0.0]), yaw.value, climb.value, yaw.achieved,
                            climb.achieved, allocation, saturated)
