@@ -8,11 +8,11 @@ only slower. ``fastmath`` stays off, so compiled and plain kernels round alike (
 
 Compiled code is cached on disk, so only the first process after a change compiles. numba keys
 its cache on the file of the kernel alone: a cached kernel that calls a changed kernel of another
-file would be stale. So the cache lives in a folder named by a digest of the project's sources
-(``<user cache>/uuv-autopilot/numba-<digest>``; ``NUMBA_CACHE_DIR`` set by the user wins): any
-change of the code starts a fresh cache. Where that folder is not writable numba falls back to
-``__pycache__`` beside the source, then to its own user-wide cache. Modules that own kernels warm
-them when their objects are built, never inside a control cycle.
+file would be stale. So the cache lives in a folder named by a digest of every source that holds
+kernels (``<user cache>/uuv-autopilot/numba-<digest>``; ``NUMBA_CACHE_DIR`` set by the user
+wins): any change of a kernel's source starts a fresh cache. Where that folder is not writable,
+numba falls back to ``__pycache__`` beside the source, then to its own user-wide cache. Modules
+that own kernels warm them when their objects are built, never inside a control cycle.
 """
 
 from __future__ import annotations
@@ -46,15 +46,18 @@ def _numba_njit() -> Callable[..., Any] | None:
 
 
 def source_digest() -> str:
-    """A digest of every Python source of the ``autopilot`` and ``sim`` packages (12 hex digits)."""
+    """A digest of the sources that hold kernels (those importing this module) in the
+    ``autopilot`` and ``sim`` packages, and of this module (12 hex digits)."""
     here = Path(__file__).resolve().parent
     h = hashlib.sha256()
     for package in (here, here.parent / "sim"):
         if not package.is_dir():
             continue
         for path in sorted(package.rglob("*.py")):
-            h.update(str(path.relative_to(package.parent)).encode())
-            h.update(path.read_bytes())
+            text = path.read_bytes()
+            if b"autopilot.jit import" in text or path.name == "jit.py":
+                h.update(str(path.relative_to(package.parent)).encode())
+                h.update(text)
     return h.hexdigest()[:12]
 
 
