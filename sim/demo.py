@@ -23,11 +23,18 @@ of the wrench's variation and ``offline_over_live``.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import csv
 import json
 import math
+import multiprocessing
+import os
+import signal
 import sys
+import threading
 import time
+from collections.abc import Callable, Iterator
+from concurrent.futures import Future, ProcessPoolExecutor, ThreadPoolExecutor, as_completed
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -36,7 +43,7 @@ import numpy as np
 
 from autopilot.vehicle.model import wrap_angle
 from sim.metrics import compute_metrics
-from sim.processes import Process, free_tcp_port, start_service, start_sitl
+from sim.processes import Process, free_tcp_port, sitl_port, spawn_sitl, start_service, stop_all
 
 if TYPE_CHECKING:
     from autopilot.telemetry.view import TelemetrySubscriber
@@ -48,6 +55,21 @@ DEFAULT_DURATION_S = 60.0
 PATH_DURATION_S = {"helix": 90.0}
 """Vehicle seconds a path needs to be flown whole (the helix: a 15 s dive and two 31 s turns);
 without ``--duration`` the run's flights last the longest of its paths' (60 s otherwise)."""
+
+
+def _sensor_model_names() -> list[str]:
+    """``sim.noise.sensor_model_names()`` (the ``config/sensors`` models), without importing
+    ``sim.noise``: it imports the estimator (filterpy, scipy: about 1 s) before the demo has
+    started a process."""
+    from autopilot.config import config_names
+
+    return [n for n in config_names("sensors") if n not in ("none", "paper")]
+
+
+SITL_LOCKSTEP_TIMEOUT_S = 1.0
+"""Wall seconds the demo's lock-stepped SITL waits for a setpoint before it free-runs
+(``sim --lockstep-timeout``; 0.2 s by default): long enough for a service that the machine's
+load (the demo's own other flights among it) holds off the CPU, short enough for a dead one."""
 
 
 def _lockstep(args: argparse.Namespace) -> bool:
@@ -76,6 +98,8 @@ class PathResult:
     """Wall time of the flight, start of the SITL to both processes stopped (s)."""
     depth_mode: str = "off"
     """How the path's depth was flown (``control.depth``; off for a path without depth)."""
+    phases: Phases | None = None
+    """Wall time of the flight's phases (:class:`Phases`)."""
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -96,11 +120,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "on a loaded machine shows, and runs differ) instead of lock-stepped "
                              "(the default: one period per setpoint, deterministic, as fast as the "
                              "processes allow; sim --lockstep, run --lockstep)")
+    parser.add_argument("--jobs", type=int, default=None, metavar="N",
+                        help="flights at once, each its own SITL + service pair on its own ports "
+                             "(default: one per core lock-stepped, the offline references flown "
+                             "meanwhile in a worker process; 1 with --realtime)")
     parser.add_argument("--vehicle", default="bluerov2")
     parser.add_argument("--controller", default="BB+BSMC")
-    from sim.noise import sensor_model_names
-
-    parser.add_argument("--noise", choices=("none", "paper", *sensor_model_names()), default="none",
+    parser.add_argument("--noise", choices=("none", "paper", *_sensor_model_names()), default="none",
                         help="the SITL's sensor noise (`uuv-autopilot sim --noise`): the paper's (§4.3) "
                              "or a BlueROV2's DVL, USBL, compass, gyro and Bar30 through ArduSub's EKF "
                              "(config/sensors/bluerov2.yaml); the offline reference gets the same noise")
@@ -127,18 +153,19 @@ def _read_csv(path: Path) -> dict[str, np.ndarray]:
     return {name: data[:, i] for i, name in enumerate(header)}
 
 
-def _collect(sub: TelemetrySubscriber, until_t: float | None, wall_deadline: float, service: Process
-             ) -> tuple[list[Any], list[Any], float | None]:
-    """Drain telemetry until the vehicle time passes ``until_t`` s after the first engaged state."""
+def _collect(sub: TelemetrySubscriber, until_t: float | None, wall_deadline: float, service: Process,
+             abort: threading.Event | None = None) -> tuple[list[Any], list[Any], float | None]:
+    """Drain telemetry until the vehicle time passes ``until_t`` s after the first engaged state
+    (or the wall clock passes ``wall_deadline``, the service exits, or ``abort`` is set)."""
     import queue
 
     # StateSample / StatusSample records, told apart by their key (so Any to the checker).
     states: list[Any] = []
     statuses: list[Any] = []
     t_engaged: float | None = None
-    while time.monotonic() < wall_deadline and service.alive():
+    while time.monotonic() < wall_deadline and service.alive() and not (abort and abort.is_set()):
         try:
-            item = sub.records.get(timeout=0.5)
+            item = sub.records.get(timeout=0.2)
         except queue.Empty:
             continue
         rec: Any = item.record
@@ -153,20 +180,61 @@ def _collect(sub: TelemetrySubscriber, until_t: float | None, wall_deadline: flo
     return states, statuses, t_engaged
 
 
-def fly(path: str, args: argparse.Namespace, out: Path) -> PathResult:
-    from autopilot.telemetry.view import TelemetrySubscriber
+class FlightAbortedError(RuntimeError):
+    """A flight stopped early because another flight of the same demo failed (not a failure of
+    its own: the demo reports the one that failed)."""
 
+
+@dataclass
+class Phases:
+    """Wall time (s) of a flight's phases: ``start``, the SITL's start to the service's telemetry
+    reached; ``fly``, the mission flown (telemetry drained to the end of the mission); ``stop``,
+    both processes told to stop to both exited; ``analyse``, the live tables (and the wait for the
+    offline reference, if it was not done yet)."""
+
+    start: float = 0.0
+    fly: float = 0.0
+    stop: float = 0.0
+    analyse: float = 0.0
+
+    def as_json(self) -> dict[str, float]:
+        return {f"{k}_s": round(v, 3) for k, v in vars(self).items()}
+
+
+def spawn_flight_sitl(path: str, args: argparse.Namespace, out: Path) -> Process:
+    """Start the SITL vehicle of the flight of ``path`` (its log and truth in ``out/<path>``)
+    without waiting for its port (:func:`sim.processes.sitl_port`)."""
     run_dir = out / path
     run_dir.mkdir(parents=True, exist_ok=True)
+    return spawn_sitl(["--vehicle", args.vehicle,
+                       # lock-stepped, a service starved for 0.2 s (the SITL's default) on a loaded
+                       # machine would let the SITL free-run: missed cycles, a different flight
+                       *(["--lockstep-timeout", str(SITL_LOCKSTEP_TIMEOUT_S)] if _lockstep(args)
+                         else ["--speed", str(args.speed)]),
+                       *(["--depth", "0.0"] if path in DEPTH_PATHS else []),
+                       "--truth", str(run_dir / "truth.csv"), "--noise", args.noise,
+                       "--seed", str(args.seed)],
+                      log_path=run_dir / "sitl.log", lockstep=_lockstep(args))
+
+
+def fly(path: str, args: argparse.Namespace, out: Path, *,
+        offline: Callable[[], dict[str, Any]] | None = None,
+        abort: threading.Event | None = None) -> PathResult:
+    """Fly ``path`` with ``args.controller``: the SITL and the service as processes on free
+    loopback ports (``out/<path>`` holds their logs, the truth and the recordings), the telemetry
+    drained here, then the analysis. ``offline`` returns the offline reference
+    (:func:`offline_reference`; computed here, after the flight, without it); ``abort`` set by
+    another thread ends the flight early with :class:`FlightAbortedError`."""
+    if abort is not None and abort.is_set():
+        raise FlightAbortedError(f"{path}: not flown")
+    run_dir = out / path
     truth_path = run_dir / "truth.csv"
     zport = free_tcp_port()
-    wall0 = time.monotonic()
+    phases = Phases()
+    sitl = spawn_flight_sitl(path, args, out)
+    wall0 = sitl.started
     depth = path in DEPTH_PATHS
-    sitl, port = start_sitl(["--vehicle", args.vehicle,
-                             *([] if _lockstep(args) else ["--speed", str(args.speed)]),
-                             *(["--depth", "0.0"] if depth else []),
-                             "--truth", str(truth_path), "--noise", args.noise, "--seed", str(args.seed)],
-                            log_path=run_dir / "sitl.log", lockstep=_lockstep(args))
+    port = sitl_port(sitl)
     service = None
     sub = None
     try:
@@ -177,29 +245,46 @@ def fly(path: str, args: argparse.Namespace, out: Path) -> PathResult:
              *(["--depth-mode", args.depth_mode] if depth else []),
              *([] if args.mcap else ["--no-mcap"])],
             log_path=run_dir / "service.log", lockstep=_lockstep(args))
+        # imported once both processes are starting (it pulls in the core: about 1 s of CPU)
+        from autopilot.telemetry.view import TelemetrySubscriber
+
         deadline = time.monotonic() + 20.0
-        while sub is None and time.monotonic() < deadline:
+        while sub is None and time.monotonic() < deadline and service.alive():
+            if abort is not None and abort.is_set():
+                raise FlightAbortedError(f"{path}: stopped before its flight")
             try:
                 sub = TelemetrySubscriber(f"tcp/127.0.0.1:{zport}", f"uuv/{args.vehicle}")
-            except Exception:  # Zenoh raises until the service's endpoint is listening
-                time.sleep(0.2)
+            except Exception:  # Zenoh raises (in about a millisecond) until the endpoint listens
+                time.sleep(0.02)
         if sub is None:
-            raise RuntimeError("could not connect to the service's Zenoh endpoint")
+            raise RuntimeError("could not connect to the service's Zenoh endpoint"
+                               + ("" if service.alive() else
+                                  f" (the service exited: see {run_dir / 'service.log'})"))
+        phases.start = time.monotonic() - wall0
         # lock-stepped, the pace is the machine's: budget it as at least 2x real time
         wall_budget = 30.0 + 3.0 * (args.duration + 5.0) / (2.0 if _lockstep(args) else args.speed)
-        states, statuses, _ = _collect(sub, args.duration + 1.0, time.monotonic() + wall_budget,
-                                       service)
+        states, statuses, t_engaged = _collect(sub, args.duration + 1.0, time.monotonic() + wall_budget,
+                                               service, abort)
+        # the states from the first engaged one: how many came before depends on when the
+        # subscriber connected, not on the flight
+        states = [s for s in states if t_engaged is not None and s.t >= t_engaged]
+        phases.fly = time.monotonic() - wall0 - phases.start
     finally:
+        t_stop = time.monotonic()
         if sub is not None:
             sub.close()
-        if service is not None:
-            service.stop()
-        sitl.stop()
+        stop_all([p for p in (service, sitl) if p is not None])
+        phases.stop = time.monotonic() - t_stop
+    if abort is not None and abort.is_set():
+        raise FlightAbortedError(f"{path}: stopped during its flight")
     if args.mcap:
         copy_mcap(run_dir / "rec", out / f"flight_{path}.mcap")
     wall = time.monotonic() - wall0
-    result = analyse(path, args, run_dir, truth_path, states, statuses)
+    t_analyse = time.monotonic()
+    result = analyse(path, args, run_dir, truth_path, states, statuses, offline)
+    phases.analyse = time.monotonic() - t_analyse
     result.wall_s = wall
+    result.phases = phases
     return result
 
 
@@ -218,7 +303,11 @@ def copy_mcap(rec_dir: Path, target: Path) -> Path | None:
 
 
 def analyse(path: str, args: argparse.Namespace, run_dir: Path, truth_path: Path,
-            states: list[Any], statuses: list[Any]) -> PathResult:
+            states: list[Any], statuses: list[Any],
+            offline: Callable[[], dict[str, Any]] | None = None) -> PathResult:
+    """The live flight's figures (on the truth log, the cycle log, the telemetry) beside its
+    offline reference: ``offline()`` if given (e.g. a worker process's result), else
+    :func:`offline_reference` computed here."""
     cycles_files = sorted((run_dir / "rec").glob("*/cycles.csv"))
     if not cycles_files:
         raise RuntimeError(f"{run_dir}: the service wrote no cycle log")
@@ -266,12 +355,12 @@ def analyse(path: str, args: argparse.Namespace, run_dir: Path, truth_path: Path
                     "loop": dict(status.loop), "mode": status.mode} if status else {})
     series = {"t": t_rel, "eta_true": eta_true, "eta_ref": eta_ref, "tau": tau, "vc": vc,
               "err": np.hypot(eta_ref[:, 0] - x, eta_ref[:, 1] - y), **depth_series}
-    offline = offline_reference(path, args)
-    smooth = live_smoothness(t, tau, states, run_dir, args, offline.pop("_thrust_range"))
+    reference = dict(offline() if offline is not None else offline_reference(path, args))
+    smooth = live_smoothness(t, tau, states, run_dir, args, reference.pop("_thrust_range"))
     return PathResult(path, metrics, float(np.sqrt(np.mean(est_err ** 2))), len(states),
                       (len(ts) - 1) / span if span > 0 else 0.0,
                       bool(np.all(np.diff(seqs) > 0)) if len(seqs) > 1 else False, status_dict,
-                      series, offline, args.controller, smooth,
+                      series, reference, args.controller, smooth,
                       depth_mode=args.depth_mode if path in DEPTH_PATHS else "off")
 
 
@@ -294,7 +383,9 @@ def live_smoothness(t: np.ndarray, tau: np.ndarray, states: list[Any], run_dir: 
     with_terms = [s for s in states if s.t >= start and all(k in s.internals for k in _TERMS)]
     if len(with_terms) > 2:
         t_s = np.array([s.t for s in with_terms])
-        ok = np.concatenate([[True], np.diff(t_s) > 0])
+        # strictly increasing times only: a state at or before one already kept is dropped (a
+        # repeated stamp, or a lock-stepped SITL's time-out under load putting one out of order)
+        ok = t_s > np.concatenate([[-np.inf], np.maximum.accumulate(t_s)[:-1]])
         internals = {k: np.array([s.internals[k] for s in with_terms])[ok] for k in _TERMS}
         out["terms"] = term_shares(t_s[ok], internals)
     return out
@@ -427,7 +518,9 @@ def format_report(results: list[PathResult], args: argparse.Namespace) -> str:
             else f"SITL at x{args.speed:g}, on its own clock")
     timing = ["", f"Timing ({pace}): " + "; ".join(
         f"{r.path}: {r.status.get('counters', {}).get('overruns', '?')} missed cycles, "
-        f"{r.wall_s:.1f} s wall for {args.duration:g} s of mission" for r in results)]
+        f"{r.wall_s:.1f} s wall for {args.duration:g} s of mission" for r in results)
+        + (f"; every flight with its analysis: {args.flights_wall_s:.1f} s wall, "
+           f"{args.flights_jobs} at once" if getattr(args, "flights_wall_s", None) else "")]
     return "\n".join(lines + offline + timing)
 
 
@@ -436,7 +529,8 @@ def _record(r: PathResult) -> dict[str, Any]:
     service's status, the smoothness figures, and the offline reference with the same."""
     return {**r.metrics, "law": r.law, "wall_s": r.wall_s, "estimate_rmse": r.estimate_rmse,
             "state_samples": r.state_samples, "status": r.status, "smoothness": r.smooth,
-            "offline_reference": r.offline, "offline_over_live": offline_over_live(r)}
+            "offline_reference": r.offline, "offline_over_live": offline_over_live(r),
+            **({"wall_phases": r.phases.as_json()} if r.phases is not None else {})}
 
 
 def offline_over_live(r: PathResult) -> dict[str, list[float] | float]:
@@ -480,6 +574,128 @@ def format_smoothness(results: list[PathResult], args: argparse.Namespace) -> st
     return "\n".join(lines)
 
 
+def _cores() -> int:
+    """The cores this process may run on."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except (AttributeError, OSError):  # not on Linux
+        return os.cpu_count() or 1
+
+
+def _jobs(args: argparse.Namespace, flights: int) -> int:
+    """Flights at once: ``--jobs``, else one per core in lockstep (a lock-stepped pair alternates
+    its two processes, so about one core each, and lock-stepped flights do not depend on the
+    load), one with ``--realtime`` (on its own clock a flight's timing shows the machine's load)."""
+    jobs = getattr(args, "jobs", None) or (_cores() if _lockstep(args) else 1)
+    return max(1, min(jobs, flights))
+
+
+def _uses_worker(args: argparse.Namespace) -> bool:
+    """Whether the offline references fly in a worker process (:func:`_offline_worker`)."""
+    return _lockstep(args) and "fork" in multiprocessing.get_all_start_methods()
+
+
+@contextlib.contextmanager
+def _offline_worker(args: argparse.Namespace) -> Iterator[ProcessPoolExecutor | None]:
+    """In lockstep, one worker process for the offline references and the plots, so that they
+    run while the flights fly instead of after each: forked here, before the demo starts any
+    thread, with nothing heavy imported yet (it imports what the offline runs need while the
+    SITLs and the services start). None (all in this process, after each flight, as with one
+    flight at a time) with ``--realtime``, where nothing else should load the machine while a
+    flight keeps its own clock, or where fork is not available."""
+    if not _uses_worker(args):
+        yield None
+        return
+    worker = ProcessPoolExecutor(max_workers=1, mp_context=multiprocessing.get_context("fork"),
+                                 initializer=_worker_init)
+    try:
+        yield worker
+    except BaseException:
+        _terminate(worker)
+        raise
+    finally:
+        worker.shutdown(wait=True, cancel_futures=True)
+
+
+def _worker_init() -> None:
+    """The worker's initializer: a lower priority (nice 5), so that the lock-stepped flights,
+    the critical path, keep the cores and the offline runs fill the gaps; and Ctrl-C (it reaches
+    the whole process group) ignored: the demo ends the worker itself (:func:`_terminate`)."""
+    with contextlib.suppress(OSError, AttributeError):
+        os.nice(5)
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+def _terminate(worker: ProcessPoolExecutor | None) -> None:
+    """End ``worker``'s process now (a flight failed: its offline run in progress is not
+    wanted); ProcessPoolExecutor has no public way before Python 3.14."""
+    if worker is not None:
+        for process in list((getattr(worker, "_processes", None) or {}).values()):
+            process.terminate()
+
+
+def _with_law(args: argparse.Namespace, law: str) -> argparse.Namespace:
+    """A copy of ``args`` flying ``law`` (each concurrent flight has its own)."""
+    return argparse.Namespace(**{**vars(args), "controller": law})
+
+
+def _warm_plots() -> None:
+    """Import matplotlib (Agg) in the worker while the flights fly (about 1 s off the tail)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot
+
+
+def fly_all(plan: list[tuple[str, str, Path]], args: argparse.Namespace,
+            worker: ProcessPoolExecutor | None = None,
+            on_result: Callable[[PathResult], None] | None = None) -> list[PathResult] | None:
+    """Fly every ``(law, path, folder)`` of ``plan``, :func:`_jobs` at once (each flight its own
+    SITL + service pair on its own free ports, in its own thread here), the offline references
+    in ``worker`` meanwhile; ``on_result`` sees each result as it comes. Returns the results in
+    ``plan``'s order, or None if a flight failed (each failure reported on stderr; the other
+    flights are stopped)."""
+    jobs = _jobs(args, len(plan))
+    abort = threading.Event()
+    offline: list[Callable[[], dict[str, Any]] | None] = [
+        worker.submit(offline_reference, path, _with_law(args, law)).result if worker else None
+        for law, path, _ in plan]
+    if worker is not None:
+        worker.submit(_warm_plots)
+
+    def one(i: int) -> PathResult:
+        law, path, where = plan[i]
+        if not abort.is_set():  # one write, so that the flights' lines do not interleave
+            sys.stderr.write(f"demo: flying {path} with {law} ({args.duration:g} s, {_pace(args)}"
+                             f"{f', {jobs} flights at once' if jobs > 1 else ''}) ...\n")
+        return fly(path, _with_law(args, law), where, offline=offline[i], abort=abort)
+
+    results: list[PathResult | None] = [None] * len(plan)
+    failed = False
+    with ThreadPoolExecutor(max_workers=jobs, thread_name_prefix="demo-flight") as pool:
+        futures = {pool.submit(one, i): i for i in range(len(plan))}
+        try:
+            for future in as_completed(futures):
+                i = futures[future]
+                law, path, _ = plan[i]
+                try:
+                    result = results[i] = future.result()
+                    if on_result is not None and not failed:
+                        on_result(result)
+                except FlightAbortedError:
+                    print(f"demo: {path} with {law} stopped: another flight failed", file=sys.stderr)
+                except RuntimeError as exc:
+                    print(f"demo: {path} with {law} failed: {exc}", file=sys.stderr)
+                    failed = True
+                    abort.set()
+        except BaseException:  # an unexpected error or Ctrl-C: stop the other flights, then raise
+            abort.set()
+            raise
+    if failed:
+        return None
+    return [r for r in results if r is not None]
+
+
 def run(args: argparse.Namespace) -> int:
     paths = [p.strip() for p in args.paths.split(",") if p.strip()]
     unknown = [p for p in paths if p not in PATHS]
@@ -505,28 +721,42 @@ def run(args: argparse.Namespace) -> int:
         print(f"demo: settle time {args.settle:g} s is not before the end of the {args.duration:g} s "
               f"flights: using {half:g} s", file=sys.stderr)
         args.settle = half
+    jobs = getattr(args, "jobs", None)
+    if jobs is not None and jobs < 1:
+        print(f"--jobs must be at least 1, got {jobs}", file=sys.stderr)
+        return 2
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     laws = [law.strip() for law in args.laws.split(",") if law.strip()] or [args.controller]
     main_law = laws[0]
-    results: list[PathResult] = []
-    others: list[PathResult] = []
-    for law in laws:
-        args.controller = law
-        for p in paths:
-            print(f"demo: flying {p} with {law} ({args.duration:g} s, {_pace(args)}) ...",
-                  file=sys.stderr)
-            try:
-                # another law's flights get their own folder (logs, truth) inside --out
-                where = out if law == main_law else out / law.replace("+", "_")
-                (results if law == main_law else others).append(fly(p, args, where))
-            except RuntimeError as exc:
-                print(f"demo: {p} with {law} failed: {exc}", file=sys.stderr)
-                return 1
+    # (law, path, folder): another law's flights get their own folder (logs, truth) inside --out
+    plan = [(law, p, out if law == main_law else out / law.replace("+", "_")) for law in laws for p in paths]
+    with _offline_worker(args) as worker:
+        return _fly_and_report(plan, args, out, laws, paths, worker)
+
+
+def _fly_and_report(plan: list[tuple[str, str, Path]], args: argparse.Namespace, out: Path,
+                    laws: list[str], paths: list[str], worker: ProcessPoolExecutor | None) -> int:
+    main_law = laws[0]
+    wall0 = time.monotonic()
+    plots: dict[str, Future[list[Path]]] = {}
+
+    def plot(r: PathResult) -> None:  # the main law's plots, in the worker as each flight ends
+        if worker is not None and r.law == main_law:
+            plots[r.path] = worker.submit(write_plots, [r], out)
+
+    flown = fly_all(plan, args, worker, plot)
+    if flown is None:
+        _terminate(worker)
+        return 1
+    args.flights_wall_s, args.flights_jobs = time.monotonic() - wall0, _jobs(args, len(plan))
+    results = [r for r in flown if r.law == main_law]
+    others = [r for r in flown if r.law != main_law]
     args.controller = main_law
     print(format_report(results, args))
     print(format_smoothness(results + others, args))
-    files = write_plots(results, out)
+    files = ([f for r in results for f in plots[r.path].result()] if worker is not None
+             else write_plots(results, out))
     report: dict[str, Any] = {r.path: _record(r) for r in results}
     if others:
         report["other_laws"] = {law: {r.path: _record(r) for r in others if r.law == law}

@@ -1,7 +1,8 @@
 """Start the SITL vehicle and the service as separate processes on loopback (demo and tests).
 
 Every process is started with ``python -m autopilot`` from the current interpreter, bound to
-127.0.0.1, on free ports; ``stop()`` sends SIGINT, waits, and kills what does not exit.
+127.0.0.1, on free ports; ``stop()`` sends SIGINT, waits, and kills what does not exit;
+``stop_all()`` does it for several processes at once (one wait for all, not one after the other).
 """
 
 from __future__ import annotations
@@ -15,7 +16,7 @@ import subprocess
 import sys
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 _PORT_LINE = re.compile(r"listening on udp ([\d.]+):(\d+)")
@@ -52,11 +53,31 @@ def stop_popen(popen: subprocess.Popen, sig: int = signal.SIGINT, timeout: float
     return int(popen.returncode)
 
 
+def stop_all_popen(popens: Sequence[subprocess.Popen], sig: int = signal.SIGINT,
+                   timeout: float = 10.0) -> list[int]:
+    """Send ``sig`` to every process at once, wait up to ``timeout`` s (in all) for them to exit,
+    then SIGKILL the ones left; returns the exit codes, in order."""
+    for popen in popens:
+        if popen.poll() is None:
+            with contextlib.suppress(ProcessLookupError):
+                popen.send_signal(sig)
+    deadline = time.monotonic() + timeout
+    for popen in popens:
+        try:
+            popen.wait(max(0.0, deadline - time.monotonic()))
+        except subprocess.TimeoutExpired:
+            popen.kill()
+            popen.wait(5)
+    return [int(p.returncode) for p in popens]
+
+
 @dataclass
 class Process:
     name: str
     popen: subprocess.Popen[str]
     log_path: Path | None = None
+    started: float = field(default_factory=time.monotonic)
+    """When it was started (``time.monotonic()``, s)."""
 
     @property
     def pid(self) -> int:
@@ -70,6 +91,12 @@ class Process:
         return stop_popen(self.popen, signal.SIGINT, timeout)
 
 
+def stop_all(procs: Sequence[Process], timeout: float = 10.0) -> list[int]:
+    """SIGINT to all of ``procs`` at once, SIGKILL to those still running after ``timeout`` s;
+    returns the exit codes, in order (:func:`stop_all_popen`)."""
+    return stop_all_popen([p.popen for p in procs], signal.SIGINT, timeout)
+
+
 def _spawn(name: str, args: Sequence[str], log_path: Path | None,
            stdout_pipe: bool = False) -> Process:
     env = dict(os.environ)
@@ -81,13 +108,17 @@ def _spawn(name: str, args: Sequence[str], log_path: Path | None,
     return Process(name, popen, log_path)
 
 
-def start_sitl(extra: Sequence[str] = (), *, listen: str = "127.0.0.1:0",
-               log_path: Path | None = None, timeout: float = 20.0,
-               lockstep: bool = False) -> tuple[Process, int]:
-    """Start ``uuv-autopilot sim --listen ...`` (``--lockstep`` with ``lockstep``: fly it with
-    ``start_service(..., lockstep=True)``); returns the process and its bound UDP port."""
+def spawn_sitl(extra: Sequence[str] = (), *, listen: str = "127.0.0.1:0",
+               log_path: Path | None = None, lockstep: bool = False) -> Process:
+    """Start ``uuv-autopilot sim --listen ...`` without waiting for it (:func:`sitl_port` waits
+    for its port): the caller can do something else while it imports."""
     args = ["sim", "--listen", listen, *(["--lockstep"] if lockstep else []), *extra]
-    proc = _spawn("sitl", args, log_path, stdout_pipe=True)
+    return _spawn("sitl", args, log_path, stdout_pipe=True)
+
+
+def sitl_port(proc: Process, timeout: float = 20.0) -> int:
+    """The UDP port a :func:`spawn_sitl` process reports it is listening on (stops it and raises
+    RuntimeError if it does not within ``timeout`` s)."""
     assert proc.popen.stdout is not None
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
@@ -98,9 +129,18 @@ def start_sitl(extra: Sequence[str] = (), *, listen: str = "127.0.0.1:0",
             continue
         match = _PORT_LINE.search(line)
         if match:
-            return proc, int(match.group(2))
+            return int(match.group(2))
     proc.stop()
     raise RuntimeError(f"the SITL vehicle did not report its port (exit {proc.popen.returncode})")
+
+
+def start_sitl(extra: Sequence[str] = (), *, listen: str = "127.0.0.1:0",
+               log_path: Path | None = None, timeout: float = 20.0,
+               lockstep: bool = False) -> tuple[Process, int]:
+    """Start ``uuv-autopilot sim --listen ...`` (``--lockstep`` with ``lockstep``: fly it with
+    ``start_service(..., lockstep=True)``); returns the process and its bound UDP port."""
+    proc = spawn_sitl(extra, listen=listen, log_path=log_path, lockstep=lockstep)
+    return proc, sitl_port(proc, timeout)
 
 
 def start_service(extra: Sequence[str], *, log_path: Path | None = None,
