@@ -42,7 +42,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from autopilot.estimation.measurements import Measurement, MeasurementKind
-from autopilot.vehicle.model import wrap_angle
+from autopilot.vehicle.model import wrap_angle, wrap_angle_float
 
 Array = NDArray[np.float64]
 
@@ -105,35 +105,68 @@ def make_rng(seed: int) -> np.random.Generator:
     return np.random.default_rng(seed)
 
 
+def process_sigma(noise: NoiseModel, dt: float) -> Array:
+    """The process noise's standard deviations ``sqrt(diag(Q) x process_scale x dt / period)`` on
+    ``[x, y, psi, u, v, r]`` for a plant step of dt (s): what :func:`process_noise` scales its
+    draws by."""
+    scale = noise.process_scale * dt / noise.period
+    sigma: Array = np.sqrt(noise.process_var * scale)
+    return sigma
+
+
 def process_noise(noise: NoiseModel, rng: np.random.Generator, dt: float,
                   shape: tuple[int, ...] = ()) -> Array:
     """One step's process noise ``w ~ N(0, diag(Q) dt / period)``, shape ``(*shape, 6)``, to add to
     the state after a plant step of dt (s)."""
-    scale = noise.process_scale * dt / noise.period
-    return rng.standard_normal((*shape, 6)) * np.sqrt(noise.process_var * scale)
+    return rng.standard_normal((*shape, 6)) * process_sigma(noise, dt)
 
 
 def measured_state(state: Array, noise: NoiseModel, rng: np.random.Generator) -> Array:
     """``z = x + v``, ``v ~ N(0, R)``, shape of ``state`` ``(..., 6)``; heading wrapped to [-pi, pi)."""
-    state = np.asarray(state, dtype=float)
-    z = state + rng.standard_normal(state.shape) * np.sqrt(noise.measurement_var)
-    return np.concatenate([z[..., :2], wrap_angle(z[..., 2:3]), z[..., 3:]], axis=-1)
+    return measure(np.asarray(state, dtype=float), np.sqrt(noise.measurement_var), rng)
 
 
-def sensor_measurements(z: Array, t: float, noise: NoiseModel, source: str = "sim") -> list[Measurement]:
+def measure(state: Array, sigma: Array, rng: np.random.Generator) -> Array:
+    """:func:`measured_state` with the measurement noise's standard deviations ``sigma`` =
+    ``sqrt(diag(R))`` (6,) given (a run computes them once): ``z = x + sigma n``, ``n ~ N(0, 1)``
+    drawn in the same order, heading wrapped to [-pi, pi) (``wrap_angle``)."""
+    z: Array = state + rng.standard_normal(state.shape) * sigma
+    if z.size <= 48:  # a few vehicles: the float wrap (equal to wrap_angle's, and cheaper)
+        rows = z.reshape(-1, 6)
+        for row in rows:
+            row[2] = wrap_angle_float(float(row[2]))
+    else:
+        z[..., 2] = wrap_angle(z[..., 2])
+    return z
+
+
+def sensor_variances(noise: NoiseModel) -> tuple[Array, Array, Array, Array]:
+    """The four sensors' measurement variances (``noise.measurement_var`` split as
+    :func:`sensor_measurements` splits a sample: ``[x, y]`` m^2, ``[psi]`` rad^2, ``[u, v]``
+    m^2/s^2, ``[r]`` rad^2/s^2), read-only, to compute once per run."""
+    r = noise.measurement_var
+    parts = (r[0:2].copy(), r[2:3].copy(), r[3:5].copy(), r[5:6].copy())
+    for part in parts:
+        part.setflags(write=False)
+    return parts
+
+
+def sensor_measurements(z: Array, t: float, noise: NoiseModel, source: str = "sim",
+                        variance: tuple[Array, Array, Array, Array] | None = None) -> list[Measurement]:
     """One vehicle's noisy sample ``z`` (6,) split into the four sensors' measurements at time t (s).
 
-    Each carries its variance (``noise.measurement_var``), so an estimator can weigh it.
+    Each carries its variance (``noise.measurement_var``, or the same split given once as
+    ``variance``: :func:`sensor_variances`, shared read-only), so an estimator can weigh it.
     """
     z = np.asarray(z, dtype=float)
     if z.shape != (6,):
         raise ValueError(f"sensor_measurements takes one vehicle's sample (6,), got {z.shape}")
-    r = noise.measurement_var
+    r_pos, r_psi, r_vel, r_rate = variance if variance is not None else sensor_variances(noise)
     return [
-        Measurement(MeasurementKind.POSITION, t, z[0:2].copy(), r[0:2].copy(), source),
-        Measurement(MeasurementKind.HEADING, t, z[2:3].copy(), r[2:3].copy(), source),
-        Measurement(MeasurementKind.BODY_VELOCITY, t, z[3:5].copy(), r[3:5].copy(), source),
-        Measurement(MeasurementKind.YAW_RATE, t, z[5:6].copy(), r[5:6].copy(), source),
+        Measurement(MeasurementKind.POSITION, t, z[0:2].copy(), r_pos, source),
+        Measurement(MeasurementKind.HEADING, t, z[2:3].copy(), r_psi, source),
+        Measurement(MeasurementKind.BODY_VELOCITY, t, z[3:5].copy(), r_vel, source),
+        Measurement(MeasurementKind.YAW_RATE, t, z[5:6].copy(), r_rate, source),
     ]
 
 

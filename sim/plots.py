@@ -77,6 +77,12 @@ def write_figures(logs: Mapping[str, RunLog], out_dir: str | Path, jobs: int = 1
 
 _Figure = tuple[str, str, str, Sequence[tuple[str, str]]]
 
+# Fixed margins (figure fractions) where ``tight_layout`` would compute them: what it gives for
+# these figures, with room for the widest tick labels. A tight layout costs about half of a
+# figure's drawing time (it measures every tick label, then the save draws the figure twice).
+_TRAJECTORY_MARGINS = {"left": 0.11, "right": 0.975, "bottom": 0.1, "top": 0.94}
+_SERIES_MARGINS = {"left": 0.13, "right": 0.98, "bottom": 0.085, "top": 0.95, "hspace": 0.13}
+
 
 def _drawable(logs: Mapping[str, RunLog], figure: _Figure) -> bool:
     """A trajectory figure needs one of its runs in ``logs``, any other figure all of them."""
@@ -113,6 +119,7 @@ def _write(logs: Mapping[str, RunLog], out: Path, figures: Sequence[_Figure]) ->
             ax.grid(True, alpha=0.3)
             ax.legend(fontsize=8)
             ax.set_title(title)
+            fig.subplots_adjust(**_TRAJECTORY_MARGINS)
         else:
             fig, axes = plt.subplots(3, 1, figsize=(7, 7), sharex=True)
             labels = _VEL_LABELS if kind == "velocity" else _TAU_LABELS
@@ -127,7 +134,7 @@ def _write(logs: Mapping[str, RunLog], out: Path, figures: Sequence[_Figure]) ->
             axes[0].legend(fontsize=8, loc="upper right")
             axes[0].set_title(title)
             axes[-1].set_xlabel("t (s)")
-        fig.tight_layout()
+            fig.subplots_adjust(**_SERIES_MARGINS)
         path = out / f"{stem}.png"
         fig.savefig(path, dpi=110)
         plt.close(fig)

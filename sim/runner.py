@@ -12,7 +12,9 @@ vehicle around it is simulated. One step k at ``t_k = k dt`` (s, from engage):
    vehicle's allocation and ArduSub output stage (``autopilot.core.output.AllocatedOutput``),
    whose achieved wrench then feeds the law's anti-windup and the estimator, as live;
 3. the plant, ``x_{k+1} = model.rk4_step(x_k, tau_k, dt)`` with the achieved wrench held over the
-   step (zero-order hold, as a thruster set point is), plus the process noise ``w_k`` when on.
+   step (zero-order hold, as a thruster set point is), plus the process noise ``w_k`` when on;
+   every vehicle of every loop in one compiled call (``sim.plant.rk4_batch``, the same operations
+   as ``VehicleModel.rk4_step``, so the same states bit for bit).
 
 The log has ``n = round(duration / dt) + 1`` samples, ``t = 0 .. duration``. A batch of N
 vehicles (``initial_state`` of shape ``(N, 6)``, ideal actuator) runs in one call, since the
@@ -33,15 +35,17 @@ from typing import Protocol, cast
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from autopilot.core.autopilot import Authority, Autopilot, Controller
+from autopilot.core.autopilot import Authority, Autopilot, Controller, StepResult
 from autopilot.core.mission import Mission
 from autopilot.core.modes import Mode
 from autopilot.core.output import IdealActuator, OutputModel
 from autopilot.estimation import StateEstimator
 from autopilot.state import Estimate, Reference
+from autopilot.vehicle.kernels import model_params
 from autopilot.vehicle.model import VehicleModel
 from sim.metrics import DEFAULT_SETTLE_S, RunMetrics, compute_metrics
-from sim.noise import NoiseModel, make_rng, measured_state, process_noise, sensor_measurements
+from sim.noise import NoiseModel, make_rng, measure, process_sigma, sensor_measurements, sensor_variances
+from sim.plant import rk4_batch
 from sim.schedule import MeasurementSchedule
 
 Array = NDArray[np.float64]
@@ -82,11 +86,12 @@ class StackedPath:
 
     def sample(self, t: float) -> Reference:
         """Every path's NED reference at t (s), stacked on a leading vehicle axis."""
-        refs = [p.sample(t) for p in self.paths]
-        return Reference(eta=np.array([r.eta for r in refs], dtype=float),
-                         eta_dot=np.array([r.eta_dot for r in refs], dtype=float),
-                         eta_ddot=np.array([r.eta_ddot for r in refs], dtype=float),
-                         t=float(t))
+        out = np.empty((3, len(self.paths), 3))
+        eta, eta_dot, eta_ddot = out
+        for i, p in enumerate(self.paths):
+            r = p.sample(t)
+            eta[i], eta_dot[i], eta_ddot[i] = r.eta, r.eta_dot, r.eta_ddot
+        return Reference(eta, eta_dot, eta_ddot, float(t))
 
 
 class StackedEstimator:
@@ -226,9 +231,14 @@ def run_closed_loop(model: VehicleModel, controller: Controller, path: Trajector
 def run_many(model: VehicleModel, setups: Sequence[RunSetup], duration: float, dt: float,
              progress: ProgressCallback | None = None) -> list[RunLog]:
     """Several independent closed loops in lock step, the plants of all integrated in one batched
-    RK4 call (the cost of a study is then mostly the control laws). Each log is identical to the
-    one ``run_closed_loop`` gives for that setup alone (each has its own noise stream, seeded by its
-    own seed). A path object shared by several setups is sampled once per step.
+    RK4 call (``sim.plant.rk4_batch``, compiled; the cost of a study is then mostly the control
+    laws). Each log is identical to the one ``run_closed_loop`` gives for that setup alone (each
+    has its own noise stream, seeded by its own seed). A path object shared by several setups is
+    sampled once per step.
+
+    The states of all vehicles live in one ``(M, 6)`` array and their wrenches in one ``(M, 3)``
+    array, each loop holding views of its rows: the plant step updates them in place, and no
+    array is gathered or split per step.
     """
     if not (np.isfinite(duration) and duration > 0 and np.isfinite(dt) and dt > 0):
         raise ValueError(f"duration and dt must be finite and > 0, got {duration}, {dt}")
@@ -237,6 +247,15 @@ def run_many(model: VehicleModel, setups: Sequence[RunSetup], duration: float, d
     n = round(duration / dt) + 1
     samplers: dict[tuple[int, int | None], _SharedSample] = {}
     loops = [_Loop(s, n, samplers) for s in setups]
+    rows = sum(loop.size for loop in loops)
+    x_all, tau_all = np.empty((rows, 6)), np.zeros((rows, 3))
+    w_all, noisy = np.zeros((rows, 6)), np.zeros(rows, dtype=np.bool_)
+    start = 0
+    for loop in loops:
+        loop.bind(x_all, tau_all, w_all, noisy, start, dt)
+        start += loop.size
+    params = model_params(model)
+    drawing = [loop for loop in loops if loop.setup.noise is not None]
     t_log = np.arange(n, dtype=np.float64) * dt  # the same values as int arange * dt, typed float64
     every = max(1, n // 100)
     for k in range(n):
@@ -244,13 +263,11 @@ def run_many(model: VehicleModel, setups: Sequence[RunSetup], duration: float, d
         for loop in loops:
             loop.control(k, t, dt)
         if k + 1 < n:
-            x = np.concatenate([loop.x.reshape(-1, 6) for loop in loops])
-            tau = np.concatenate([loop.tau.reshape(-1, 3) for loop in loops])
-            x_next = model.rk4_step(x, tau, dt)
-            start = 0
-            for loop in loops:
-                loop.advance(x_next[start:start + loop.size], k, t, dt)
-                start += loop.size
+            for loop in drawing:
+                loop.draw_process_noise()
+            bad = rk4_batch(params, x_all, tau_all, dt, w_all, noisy, x_all)
+            if bad >= 0:
+                raise SimulationError(f"step {k} (t = {t:.3f} s): plant state became non-finite")
         if progress is not None and (k % every == 0 or k == n - 1):
             progress(k + 1, n)
     return [loop.log(t_log) for loop in loops]
@@ -339,6 +356,10 @@ class _Loop:
         self.rngs = [make_rng(k) for k in seeds] if len(seeds) == self.size > 1 else None
         self.rng = make_rng(seeds[0])
         self.ideal = isinstance(output, IdealActuator)
+        # The noise's standard deviations, computed once (the values process_noise and
+        # measured_state compute at every call).
+        self.process_sigma: Array | None = None
+        self.measurement_sigma = None if noise is None else np.sqrt(noise.measurement_var)
         self.x = x
         self.tau = np.zeros((*x.shape[:-1], 3))
         self.states = np.empty((n, *x.shape))
@@ -348,63 +369,126 @@ class _Loop:
         self.taus = np.empty_like(self.refs)
         self.internals: dict[str, Array] = {}
         self.n = n
+        self._sensed = x  # the state in the core's shape (a view of the plant's rows once bound)
+        self._w: Array | None = None
+        self._given: Estimate | None = None  # the state handed to the core this step, and its array
+        self._given_array = x
+        self.variances = None if noise is None else sensor_variances(noise)
+
+    def bind(self, x_all: Array, tau_all: Array, w_all: Array, noisy: NDArray[np.bool_],
+             start: int, dt: float) -> None:
+        """Take rows ``start .. start + size`` of ``run_many``'s state, wrench and process-noise
+        arrays as this loop's own (views, updated in place by the plant step of dt s)."""
+        stop = start + self.size
+        rows = x_all[start:stop]
+        rows[...] = self.x.reshape(-1, 6)
+        self.x = rows.reshape(self.x.shape)
+        self.tau = tau_all[start:stop].reshape(self.tau.shape)
+        self._sensed = self.x.reshape((6,) if self.core_batch is None else self.x.shape)
+        if self.setup.noise is not None:
+            self.process_sigma = process_sigma(self.setup.noise, dt)
+            noisy[start:stop] = True
+            self._w = w_all[start:stop]
+
+    def draw_process_noise(self) -> None:
+        """This step's process noise into the loop's rows of ``run_many``'s noise array: the draws
+        of ``process_noise`` (one stream per vehicle with one seed each)."""
+        w, sigma = self._w, self.process_sigma
+        assert w is not None and sigma is not None
+        if self.rngs is None:
+            np.multiply(self.rng.standard_normal(w.shape), sigma, out=w)
+        else:
+            for i, rng in enumerate(self.rngs):
+                np.multiply(rng.standard_normal(6), sigma, out=w[i])
+
+    def _measure(self, x: Array) -> Array:
+        """The noisy sample ``z = x + v`` (``measured_state``), one stream per vehicle when seeded so."""
+        sigma = self.measurement_sigma
+        assert sigma is not None
+        if self.rngs is None:
+            return measure(x, sigma, self.rng)
+        return np.stack([measure(x[i], sigma, rng) for i, rng in enumerate(self.rngs)])
 
     def _sense(self, t: float) -> None:
         """Hand the core this step's view of the vehicle: true state, raw sample or measurements."""
-        x, noise = self.x, self.setup.noise
+        noise = self.setup.noise
         if self.sensors is not None:
-            z = x if noise is None else measured_state(x, noise, self.rng)
+            z = self.x.copy() if noise is None else self._measure(self.x)
             for measurement in self.sensors.measurements(z.reshape(6), t):
                 self.autopilot.add_measurement(measurement)
             return
-        shape = (6,) if self.core_batch is None else x.shape
         if noise is None:
-            x = x.reshape(shape)
-            self.autopilot.observe_state(Estimate(eta=x[..., :3].copy(), nu=x[..., 3:].copy(), t=t))
+            x = self._sensed
+            self._given = Estimate(x[..., :3].copy(), x[..., 3:].copy(), None, t)
+            self._given_array = x
+            self.autopilot.observe_state(self._given)
             return
-        if self.rngs is None:
-            z = measured_state(x, noise, self.rng)
-        else:  # one stream per vehicle: the draws vehicle i's seed gives it alone
-            z = np.stack([measured_state(x[i], noise, rng) for i, rng in enumerate(self.rngs)])
+        z = self._measure(self.x)
+        variance = self.variances
         if self.estimator is None:
-            z = z.reshape(shape)
-            self.autopilot.observe_state(Estimate(eta=z[..., :3], nu=z[..., 3:], t=t))
+            z = z.reshape(self._sensed.shape)
+            self._given = Estimate(z[..., :3], z[..., 3:], None, t)
+            self._given_array = z
+            self.autopilot.observe_state(self._given)
             return
         if self.members is None:
-            for measurement in sensor_measurements(z.reshape(6), t, noise):
+            for measurement in sensor_measurements(z.reshape(6), t, noise, variance=variance):
                 self.autopilot.add_measurement(measurement)
             return
         for member, z_i in zip(self.members, z, strict=True):
-            for measurement in sensor_measurements(z_i, t, noise):
+            for measurement in sensor_measurements(z_i, t, noise, variance=variance):
                 member.add(measurement)
 
     def control(self, k: int, t: float, dt: float) -> None:
         """Step k: sensors, then one step of the core; ``self.tau`` becomes the achieved wrench
         to hold over the step."""
         self._sense(t)
-        result = self.autopilot.step(t, dt)
+        core = self.autopilot
+        result = core.step(t, dt)
         cmd = result.command
-        if result.mode is not Mode.ENGAGED or cmd is None or result.estimate is None:
+        est = result.estimate
+        if result.mode is not Mode.ENGAGED or cmd is None or est is None:
             detail = result.command_error or result.estimate_error or sorted(c.value for c in result.causes)
             raise SimulationError(f"step {k} (t = {t:.3f} s): the autopilot is {result.mode.value}, "
                                   f"not engaged ({detail})")
-        shape = self.tau.shape
-        tau_cmd = np.asarray(cmd.tau, dtype=float).reshape(shape)
-        if not np.all(np.isfinite(tau_cmd)):
+        if k == 0:
+            self._check_shapes(result)
+        if not core.output_finite:
+            tau_cmd = np.asarray(cmd.tau, dtype=float).reshape(self.tau.shape)
             raise SimulationError(f"step {k} (t = {t:.3f} s): controller returned tau {tau_cmd!r}")
-        applied = np.asarray(result.setpoint.achieved_tau, dtype=float).reshape(shape)
-        est, ref = result.estimate, result.reference
+        setpoint = result.setpoint
+        ref = result.reference
         assert ref is not None
-        self.states[k], self.taus[k] = self.x, applied
-        self.refs[k] = np.reshape(ref.eta, shape)
-        self.vcs[k] = np.reshape(cmd.velocity, shape)
-        seen = self.seen[k]
-        seen[..., :3] = np.reshape(est.eta, shape)
-        seen[..., 3:] = np.reshape(est.nu, shape)
-        self._record(k, cmd.internals)
+        applied = setpoint.achieved_tau
+        self.states[k] = self.x
+        self.taus[k] = applied
+        self.refs[k] = ref.eta
+        self.vcs[k] = cmd.velocity
+        if est is self._given:  # the state or raw sample this loop handed the core
+            self.seen[k] = self._given_array
+        else:
+            seen = self.seen[k]
+            seen[..., :3] = est.eta
+            seen[..., 3:] = est.nu
+        logs = self.internals
+        for key, value in cmd.internals.items():
+            log = logs.get(key)
+            if log is None:
+                log = logs[key] = np.full((self.n, *np.shape(value)), np.nan)
+            log[k] = value
         if not self.ideal:
-            self._record(k, {"tau_cmd": tau_cmd, "saturated": float(result.setpoint.saturated)})
-        self.tau = applied
+            self._record(k, {"tau_cmd": np.reshape(cmd.tau, self.tau.shape),
+                             "saturated": float(setpoint.saturated)})
+        self.tau[...] = applied
+
+    def _check_shapes(self, result: StepResult) -> None:
+        """The core's arrays have the loop's shape (checked once, on the first step: afterwards
+        they are written into the log by broadcasting)."""
+        shape = self.tau.shape
+        cmd, est, ref = result.command, result.estimate, result.reference
+        assert cmd is not None and est is not None and ref is not None
+        for value in (cmd.tau, cmd.velocity, result.setpoint.achieved_tau, ref.eta, est.eta, est.nu):
+            np.reshape(value, shape)  # raises ValueError for an array of another size
 
     def _record(self, k: int, internals: Mapping[str, ArrayLike]) -> None:
         """Step k's inner signals into the log (a signal's array is made on its first step)."""
@@ -413,18 +497,6 @@ class _Loop:
             if key not in logs:
                 logs[key] = np.full((self.n, *np.shape(value)), np.nan)
             logs[key][k] = value
-
-    def advance(self, x_next: Array, k: int, t: float, dt: float) -> None:
-        """Take the plant's next state (plus process noise when on)."""
-        x = x_next.reshape(self.x.shape)
-        noise = self.setup.noise
-        if noise is not None and self.rngs is not None:
-            x = x + np.stack([process_noise(noise, rng, dt) for rng in self.rngs])
-        elif noise is not None:
-            x = x + process_noise(noise, self.rng, dt, x.shape[:-1])
-        if not np.all(np.isfinite(x)):
-            raise SimulationError(f"step {k} (t = {t:.3f} s): plant state became non-finite")
-        self.x = x
 
     def log(self, t_log: Array) -> RunLog:
         """The finished log; its arrays are made read-only (a log is a record, not a workspace)."""

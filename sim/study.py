@@ -388,8 +388,8 @@ def run_study(specs: Sequence[RunSpec], config: StudyConfig, progress_stream: Te
     law as one batched controller over their seeds (each vehicle with its own estimator and noise
     stream), each actuated run on its own, the plants of all in one RK4 call. With ``jobs`` > 1 the
     runs are shared out over that many worker processes, balanced by their measured cost (a
-    vehicle through the estimator costs about half a law's batch); every run gives the same
-    numbers either way (each has its own seeded noise).
+    vehicle through the estimator costs about three quarters of a law's batch, ``_unit_cost``);
+    every run gives the same numbers either way (each has its own seeded noise).
     The claim runs of ``config.claim_seeds`` (:func:`claim_runs`) fly with them, those equal to
     one of ``specs`` taken from it.
     """
@@ -420,11 +420,12 @@ def run_study(specs: Sequence[RunSpec], config: StudyConfig, progress_stream: Te
                       label=f"{len(flown)} runs")
     t0 = time.perf_counter()
     try:
-        parts = _share_out(flown, jobs, _configured_vc_dot(model, config))
+        configured = _configured_vc_dot(model, config)
+        parts = _share_out(flown, jobs, configured)
         if len(parts) == 1:
-            logs = _fly(parts[0], config, bar.report)
+            logs = _fly(parts[0], config, bar.report, configured)
         else:
-            logs = _fly_in_processes(parts, config, bar.report)
+            logs = _fly_in_processes(parts, config, bar.report, configured)
     except SimulationError as exc:
         raise StudyError(f"a run failed: {exc}") from exc
     finally:
@@ -465,15 +466,17 @@ def _configured_vc_dot(model: VehicleModel, config: StudyConfig) -> str:
 
 
 def _unit_cost(unit: Sequence[RunSpec]) -> float:
-    """Relative cost of flying a unit (measured, 60 s runs: a law's noiseless batch ~1, an
-    actuated run ~1.1, a noisy batch ~1 plus ~0.5 per vehicle through the estimator)."""
+    """Relative cost of flying a unit, measured (60 s runs, the plant compiled): a unit's own
+    loop (the core's and the runner's per-step work, the law's call) ~1 whatever its batch, a
+    noiseless vehicle ~0.05 more, a raw noisy one ~0.1 (the noise draws), a vehicle through the
+    estimator ~0.75, an actuated run (allocation, output stage) ~1.1."""
     spec = unit[0]
     if spec.actuated:
         return 1.1
     if spec.raw_measurements:
-        return 0.95 + 0.05 * len(unit)
+        return 0.9 + 0.1 * len(unit)
     if spec.noisy:
-        return 0.9 + 0.5 * len(unit)
+        return 0.9 + 0.75 * len(unit)
     return 0.9 + 0.05 * len(unit)
 
 
@@ -490,8 +493,9 @@ def _share_out(specs: Sequence[RunSpec], jobs: int, configured: str | None = Non
 
 
 def _fly(specs: Sequence[RunSpec], config: StudyConfig,
-         progress: Callable[[int, int], None] | None) -> dict[str, RunLog]:
-    """Fly the runs in one process (one ``run_many``); logs keyed by run name."""
+         progress: Callable[[int, int], None] | None, configured: str | None = None) -> dict[str, RunLog]:
+    """Fly the runs in one process (one ``run_many``); logs keyed by run name. ``configured``:
+    the gains file's V_c_dot source when the caller has it (``_configured_vc_dot``)."""
     if not specs:
         return {}
     model = load_vehicle(config.vehicle)
@@ -504,7 +508,7 @@ def _fly(specs: Sequence[RunSpec], config: StudyConfig,
         return shared_paths[names]
 
     setups: list[RunSetup] = []
-    units = _units(specs, _configured_vc_dot(model, config))
+    units = _units(specs, configured if configured is not None else _configured_vc_dot(model, config))
     for unit in units:
         spec = unit[0]
         if spec.actuated:
@@ -528,18 +532,20 @@ def _fly(specs: Sequence[RunSpec], config: StudyConfig,
     return logs
 
 
-def _worker(specs: list[RunSpec], config: StudyConfig, queue: object, index: int) -> None:
+def _worker(specs: list[RunSpec], config: StudyConfig, queue: object, index: int,
+            configured: str | None = None) -> None:
     """Body of a worker process: fly its part, report progress and then the logs on the queue."""
     put = queue.put  # type: ignore[attr-defined]
     try:
-        logs = _fly(specs, config, lambda done, _total: put(("progress", index, done)))
+        logs = _fly(specs, config, lambda done, _total: put(("progress", index, done)), configured)
         put(("result", index, logs))
     except BaseException as exc:  # reported to the parent, which raises it as a study error
         put(("error", index, f"{type(exc).__name__}: {exc}"))
 
 
 def _fly_in_processes(parts: list[list[RunSpec]], config: StudyConfig,
-                      progress: Callable[[int, int], None]) -> dict[str, RunLog]:
+                      progress: Callable[[int, int], None],
+                      configured: str | None = None) -> dict[str, RunLog]:
     """Fly each part in its own process; the bar shows the mean progress of the parts."""
     import multiprocessing
     import queue as queue_module
@@ -551,7 +557,7 @@ def _fly_in_processes(parts: list[list[RunSpec]], config: StudyConfig,
     else:
         ctx = multiprocessing.get_context("spawn")
     channel = ctx.Queue()
-    procs = [ctx.Process(target=_worker, args=(part, config, channel, i), daemon=True)
+    procs = [ctx.Process(target=_worker, args=(part, config, channel, i, configured), daemon=True)
              for i, part in enumerate(parts)]
     total = round(config.duration / config.dt) + 1
     done = [0] * len(parts)

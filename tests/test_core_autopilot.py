@@ -358,3 +358,48 @@ def test_a_requested_change_that_never_shows_expires() -> None:
         core.observe_vehicle(armed=False, mode=MANUAL)  # the vehicle refused to arm
     core.observe_vehicle(armed=True, mode=MANUAL)  # later, someone else arms it
     assert core.hold_reason == "armed by someone else"
+
+
+@pytest.mark.parametrize("change, expected", [
+    ("none", Mode.ENGAGED), ("pause", Mode.PAUSED), ("disarm", Mode.HELD), ("mode", Mode.HELD),
+    ("stale", Mode.FAILSAFE), ("no_estimate", Mode.FAILSAFE), ("stop", Mode.STOPPED),
+    ("reboot", Mode.WAITING), ("sticks", Mode.HELD), ("rates", Mode.FAILSAFE)])
+def test_the_engaged_short_path_decides_as_the_mode_table(change: str, expected: Mode) -> None:
+    """While engaged with nothing changed, a step takes the short path (no ModeInputs built);
+    any one change from there is decided by the table (``ModeMachine.decide``) as before."""
+    from autopilot.core.modes import ModeInputs
+    core = make_core(output="ardusub-manual", vehicle="bluerov2")
+    arm(core)
+    for k in range(3):
+        core.observe_state(at_rest(k * DT))
+        r = core.step(k * DT, DT, Health(k * DT, k * DT))
+        assert r.mode is Mode.ENGAGED and (k == 0) == (r.transition is not None)
+    assert core.modes.decide(ModeInputs(estimate_valid=True)) == (Mode.ENGAGED, "armed, estimate valid, "
+                                                                              "no failsafe")
+    t = 3 * DT
+    health = Health(t, t)
+    core.observe_state(at_rest(t))
+    if change == "pause":
+        core.command("pause")
+    elif change == "disarm":
+        core.observe_vehicle(armed=False, mode=int(ArduSubMode.MANUAL))
+    elif change == "mode":
+        core.observe_vehicle(armed=True, mode=int(ArduSubMode.STABILIZE))
+    elif change == "stale":
+        health = Health(t, t - 1.0)
+    elif change == "no_estimate":
+        core.observe_state(None)  # type: ignore[arg-type]
+    elif change == "stop":
+        core.stop()
+    elif change == "reboot":
+        core.vehicle_rebooted()
+    elif change == "sticks":
+        core.observe_pilot_input((0.5, 0.0, 0.0, 0.0))
+    elif change == "rates":
+        health = Health(t, t, True, rates_ok=False)
+    r = core.step(t, DT, health)
+    assert r.mode is expected
+    assert (r.transition is None) == (expected is Mode.ENGAGED)
+    assert r.engaged == (expected is Mode.ENGAGED)
+    if expected is not Mode.ENGAGED:
+        assert np.array_equal(r.setpoint.achieved_tau, np.zeros(3))

@@ -145,3 +145,64 @@ def test_heavy_and_paper_vehicles_load() -> None:
     assert heavy.thrusters.count == 8 and paper.thrusters.count == 4
     s = run(paper, np.array([1800.0, 1800.0, 1500.0, 1500.0]), 1.0)
     assert s.nu[0] > 0 and abs(s.nu[2]) < 1e-9
+
+
+# --- the offline runner's batched plant (sim.plant.rk4_batch) -------------------------------------
+
+def _random_batch(seed: int, m: int = 64) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    rng = np.random.default_rng(seed)
+    x = rng.normal(size=(m, 6)) * [10.0, 10.0, 4.0, 1.5, 1.0, 0.8]
+    tau = rng.normal(size=(m, 3)) * [60.0, 60.0, 10.0]
+    w = rng.normal(size=(m, 6)) * 1e-3
+    return x, tau, w
+
+
+@pytest.mark.parametrize("vehicle", ["paper_uuv", "bluerov2"])
+def test_rk4_batch_is_the_models_rk4_step_bit_for_bit(vehicle: str) -> None:
+    from autopilot.vehicle.kernels import model_params
+    from autopilot.vehicle.model import load_vehicle
+    from sim.plant import rk4_batch
+
+    model = load_vehicle(vehicle)
+    x, tau, w = _random_batch(1)
+    noisy = np.arange(len(x)) % 3 == 0
+    out = np.empty_like(x)
+    assert rk4_batch(model_params(model), x, tau, 0.01, w, noisy, out) == -1
+    expected = model.rk4_step(x, tau, 0.01)
+    expected[noisy] += w[noisy]
+    np.testing.assert_array_equal(out, expected)
+    # In place (out is x): each row is read whole before it is written.
+    y = x.copy()
+    rk4_batch(model_params(model), y, tau, 0.01, w, noisy, y)
+    np.testing.assert_array_equal(y, expected)
+
+
+@pytest.mark.parametrize("seed", [2, 3])
+def test_rk4_batch_compiled_and_plain_agree_exactly(seed: int) -> None:
+    from autopilot.jit import plain
+    from autopilot.vehicle.kernels import model_params
+    from autopilot.vehicle.model import load_vehicle
+    from sim.plant import rk4_batch
+
+    params = model_params(load_vehicle("bluerov2"))
+    x, tau, w = _random_batch(seed)
+    noisy = np.random.default_rng(seed).random(len(x)) < 0.5
+    a, b = np.empty_like(x), np.empty_like(x)
+    assert rk4_batch(params, x, tau, 0.02, w, noisy, a) == plain(rk4_batch)(params, x, tau, 0.02, w, noisy, b)
+    np.testing.assert_array_equal(a, b)
+
+
+def test_rk4_batch_names_the_first_row_that_became_non_finite() -> None:
+    from autopilot.vehicle.kernels import model_params
+    from autopilot.vehicle.model import load_vehicle
+    from sim.plant import rk4_batch
+
+    x, tau, w = _random_batch(4, 5)
+    tau[3, 1] = np.inf
+    w[1, 0] = np.nan
+    noisy = np.array([False, False, False, False, True])
+    out = np.empty_like(x)
+    params = model_params(load_vehicle("paper_uuv"))
+    assert rk4_batch(params, x, tau, 0.01, w, noisy, out) == 3   # row 1's nan noise is not added
+    noisy[1] = True
+    assert rk4_batch(params, x, tau, 0.01, w, noisy, out) == 1

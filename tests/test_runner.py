@@ -48,8 +48,34 @@ def test_log_layout_and_noiseless_view_is_the_true_state(model) -> None:
 def test_plant_follows_rk4_with_tau_held_over_the_step(model) -> None:
     log = run_closed_loop(model, build_controller("CB+SAT", model), paper_straight(), 0.5, DT)
     for k in (0, 10, 49):
-        np.testing.assert_allclose(log.state[k + 1], model.rk4_step(log.state[k], log.tau[k], DT),
-                                   rtol=0, atol=1e-12)
+        # The compiled batched plant (sim.plant.rk4_batch) is VehicleModel.rk4_step, bit for bit.
+        np.testing.assert_array_equal(log.state[k + 1], model.rk4_step(log.state[k], log.tau[k], DT))
+
+
+def test_noisy_plant_is_rk4_plus_the_seeds_process_noise_drawn_after_the_measurement(model) -> None:
+    """x_{k+1} = rk4(x_k, tau_k) + w_k, with the seed's stream drawing v_k (measurement) then w_k
+    at every step: what measured_state and process_noise draw, in that order."""
+    log = run_closed_loop(model, build_controller("BB+BSMC", model), paper_circle(), 0.3, DT,
+                          noise=PAPER_NOISE, seed=4)
+    rng = make_rng(4)
+    for k in range(30):
+        z = measured_state(log.state[k], PAPER_NOISE, rng)
+        np.testing.assert_array_equal(log.estimate[k], z)   # raw: the controller saw z_k
+        w = process_noise(PAPER_NOISE, rng, DT)
+        np.testing.assert_array_equal(log.state[k + 1], model.rk4_step(log.state[k], log.tau[k], DT) + w)
+
+
+def test_measure_is_measured_state_with_the_deviations_given() -> None:
+    from autopilot.vehicle.model import wrap_angle
+    from sim.noise import measure
+    sigma = np.sqrt(PAPER_NOISE.measurement_var)
+    for shape in ((6,), (4, 6)):
+        state = make_rng(1).normal(size=shape) * [3, 3, 4, 1, 1, 1]
+        a, b = measure(state, sigma, make_rng(9)), measured_state(state, PAPER_NOISE, make_rng(9))
+        z = state + make_rng(9).standard_normal(shape) * sigma   # the documented formula
+        expected = np.concatenate([z[..., :2], wrap_angle(z[..., 2:3]), z[..., 3:]], axis=-1)
+        np.testing.assert_array_equal(a, expected)
+        np.testing.assert_array_equal(b, expected)
 
 
 def test_same_seed_same_log_and_a_different_seed_a_different_one(model) -> None:

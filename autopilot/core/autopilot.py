@@ -436,34 +436,58 @@ class Autopilot:
             raise NonFiniteInputError(f"heave command is not finite: Z={heave.Z!r}, w_c={heave.w_c!r}")
         return dataclasses.replace(command, heave=heave)
 
+    @property
+    def output_finite(self) -> bool:
+        """The law's last command was finite (False after a non-finite one: the watchdog's
+        ``output_not_finite``)."""
+        return self._output_finite
+
     def step(self, t: float, dt: float, health: Health | None = None) -> StepResult:
-        """One control cycle at vehicle time ``t`` (s), ``dt`` (s) since the previous one."""
+        """One control cycle at vehicle time ``t`` (s), ``dt`` (s) since the previous one.
+
+        The common cycle (engaged, every input as it was, no cause) takes the short path
+        through the watchdog and the mode machine: the same decisions, without building their
+        inputs (``ModeMachine.decide`` gives ``ENGAGED`` again, so there is no transition)."""
         est, estimate_error = self._estimate(t)
-        depth = self._depth(t)
+        depth = self._depth(t) if self.heave is not None else None
         if self.heave is not None and depth is None:
             est = None  # the heave channel cannot fly without a depth estimate
-        h = health if health is not None else Health.ideal(t)
-        if not h.link_alive and self._vehicle_seen:
+        last_state: float | None
+        if health is None:  # offline: a perfect link at t (Health.ideal)
+            local_now, last_state, link_alive, rates_ok = t, t, True, True
+        else:
+            local_now, last_state = health.local_now, health.last_state_local
+            link_alive, rates_ok = health.link_alive, health.rates_ok
+        if not link_alive and self._vehicle_seen:
             self._forget_vehicle()
         position = None
         if est is not None and np.ndim(est.eta) == 1:
             position = (float(est.eta[0]), float(est.eta[1]))
-        failsafe = self.watchdog.evaluate(
-            local_now=h.local_now, last_state_local=h.last_state_local,
-            estimate_valid=est is not None, output_finite=self._output_finite,
-            position=position, link_alive=h.link_alive, rates_ok=h.rates_ok)
+        watchdog = self.watchdog
+        failsafe = watchdog.evaluate(
+            local_now=local_now, last_state_local=last_state, estimate_valid=est is not None,
+            output_finite=self._output_finite, position=position, link_alive=link_alive,
+            rates_ok=rates_ok)
+        causes = watchdog.active
         valid = self.output.valid_modes
         mode_ok = valid is None or self._vehicle_mode is None or self._vehicle_mode in valid
-        detail = self._hold or ""
-        if self._hold is None and not mode_ok and valid is not None and self._vehicle_mode is not None:
-            detail = (f"vehicle in {ardusub_mode_name(self._vehicle_mode)}: {self.output.kind} flies in "
-                      f"{', '.join(sorted(ardusub_mode_name(m) for m in valid))} only")
-        transition = self.modes.step(ModeInputs(
-            estimate_valid=est is not None, failsafe=self.watchdog.tripped, armed=self._armed,
-            paused=self._paused, held=self._hold is not None, vehicle_mode_ok=mode_ok,
-            rebooted=self._rebooted, stopped=self._stopped, detail=detail))
+        modes = self.modes
+        if (modes.mode is Mode.ENGAGED and est is not None and not causes and self._armed
+                and not self._paused and self._hold is None and mode_ok and not self._rebooted
+                and not self._stopped):
+            transition = None  # the table's last row from ENGAGED: ENGAGED again
+            modes.was_clear = True
+        else:
+            detail = self._hold or ""
+            if self._hold is None and not mode_ok and valid is not None and self._vehicle_mode is not None:
+                detail = (f"vehicle in {ardusub_mode_name(self._vehicle_mode)}: {self.output.kind} flies in "
+                          f"{', '.join(sorted(ardusub_mode_name(m) for m in valid))} only")
+            transition = modes.step(ModeInputs(
+                estimate_valid=est is not None, failsafe=watchdog.tripped, armed=self._armed,
+                paused=self._paused, held=self._hold is not None, vehicle_mode_ok=mode_ok,
+                rebooted=self._rebooted, stopped=self._stopped, detail=detail))
         self._rebooted = False
-        mode = self.modes.mode
+        mode = modes.mode
         if transition is not None and transition.engage and est is not None:
             self.controller.reset()
             self._reset_heave()
@@ -471,13 +495,14 @@ class Autopilot:
             if not self.mission.engaged:
                 self.mission.engage(est.eta, t)
 
-        retry = (FailsafeCause.OUTPUT_NOT_FINITE in self.watchdog.active and est is not None
+        retry = (bool(causes) and FailsafeCause.OUTPUT_NOT_FINITE in causes and est is not None
                  and self.mission.engaged and mode is not Mode.STOPPED)
         command: Command | None = None
         reference: Reference | None = None
         command_error: str | None = None
-        setpoint = self.output.neutral()
-        if est is not None and (mode is Mode.ENGAGED or retry):
+        neutral = setpoint = self.output.neutral()
+        engaged = mode is Mode.ENGAGED
+        if est is not None and (engaged or retry):
             if retry:
                 self.controller.reset()
                 self._reset_heave()
@@ -485,25 +510,33 @@ class Autopilot:
             reference = self.mission.reference(t)
             try:
                 command = self.controller.step(est, reference, dt, achieved_tau=self._achieved)
-                command = self._heave_step(command, reference, depth, dt)
+                if self.heave is not None:
+                    command = self._heave_step(command, reference, depth, dt)
                 self._output_finite = bool(np.isfinite(command.tau).all())
             except NonFiniteInputError as exc:
                 command, command_error = None, str(exc)
                 self._output_finite = False
-            if mode is Mode.ENGAGED and self._output_finite and command is not None:
+            if engaged and self._output_finite and command is not None:
                 setpoint = self.output.command(command)
-                if not np.isfinite(setpoint.achieved_tau).all():
-                    setpoint = self.output.neutral()
+                achieved = setpoint.achieved_tau
+                # The ideal actuator's achieved wrench is the command itself, checked above.
+                if achieved is not command.tau and not np.isfinite(achieved).all():
+                    setpoint = neutral
         # The law's anti-windup sees a shortfall only when the actuators saturated; the estimator
         # always gets what they really produce (the message's resolution included).
-        if mode is Mode.ENGAGED and command is not None and not setpoint.saturated:
+        if engaged and command is not None and not setpoint.saturated:
             self._achieved = np.asarray(command.tau, dtype=float)
         else:
-            self._achieved = setpoint.achieved_tau if mode is Mode.ENGAGED else None
-        if self.estimator is not None and self.estimator.valid:
-            self.estimator.set_input(setpoint.achieved_tau, t)
-        self._feed_back_heave(mode, command, setpoint, t)
-        return StepResult(t, dt, mode, transition, failsafe, self.watchdog.active, est, reference,
+            self._achieved = setpoint.achieved_tau if engaged else None
+        estimator = self.estimator
+        if estimator is not None and estimator.valid:
+            estimator.set_input(setpoint.achieved_tau, t)
+        if self.heave is not None or self.depth_filter is not None:
+            self._feed_back_heave(mode, command, setpoint, t)
+        else:  # what _feed_back_heave leaves without a heave channel
+            self._achieved_Z = None
+            self._achieved_w = None
+        return StepResult(t, dt, mode, transition, failsafe, causes, est, reference,
                           command, setpoint, estimate_error, command_error, depth)
 
     def _reset_heave(self) -> None:

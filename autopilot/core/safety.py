@@ -62,7 +62,7 @@ class Watchdog:
             raise ValueError("state_timeout must be > 0 s")
         self.state_timeout = state_timeout
         self.geofence = geofence or Geofence()
-        self._active: set[FailsafeCause] = set()
+        self._active: frozenset[FailsafeCause] = frozenset()
         self._geofence_latched = False
         self._was_clear = False
         self.trips = 0
@@ -70,7 +70,7 @@ class Watchdog:
     @property
     def active(self) -> frozenset[FailsafeCause]:
         """The causes active after the last ``evaluate``."""
-        return frozenset(self._active)
+        return self._active
 
     @property
     def tripped(self) -> bool:
@@ -88,8 +88,15 @@ class Watchdog:
 
         ``local_now`` and ``last_state_local`` are local monotonic times (s) passed in by the
         caller; ``position`` is the NED (x, y) in m, or None when unknown."""
+        stale = last_state_local is None or local_now - last_state_local > self.state_timeout
+        if position is not None and not self.geofence.contains(*position):
+            self._geofence_latched = True
+        if not (stale or not estimate_valid or not output_finite or not link_alive or not rates_ok
+                or self._geofence_latched) and not self._active:
+            self._was_clear = True  # the common cycle: clear before, clear now, nothing changed
+            return None
         causes: set[FailsafeCause] = set()
-        if last_state_local is None or local_now - last_state_local > self.state_timeout:
+        if stale:
             causes.add(FailsafeCause.STALE_STATE)
         if not estimate_valid:
             causes.add(FailsafeCause.ESTIMATE_INVALID)
@@ -99,8 +106,6 @@ class Watchdog:
             causes.add(FailsafeCause.LINK_LOST)
         if not rates_ok:
             causes.add(FailsafeCause.MEASUREMENT_RATE_LOW)
-        if position is not None and not self.geofence.contains(*position):
-            self._geofence_latched = True
         if self._geofence_latched:
             causes.add(FailsafeCause.GEOFENCE)
         raised = causes - self._active
@@ -110,6 +115,7 @@ class Watchdog:
             return None
         if raised and not self._active and self._was_clear:
             self.trips += 1
-        self._active = causes
+        active = frozenset(causes)
+        self._active = active
         self._was_clear = self._was_clear or not causes
-        return Transition(frozenset(raised), frozenset(cleared), frozenset(causes))
+        return Transition(frozenset(raised), frozenset(cleared), active)
