@@ -52,10 +52,6 @@ from autopilot.state import Command, Estimate, NonFiniteInputError, Reference
 
 Array = NDArray[np.float64]
 
-COMMANDS = ("pause", "resume", "engage", "clear_geofence", "arm", "disarm")
-"""The operator commands :meth:`Autopilot.command` understands."""
-
-
 class Controller(Protocol):
     """The hybrid law's interface (``autopilot.control.HybridController``)."""
 
@@ -379,7 +375,7 @@ class Autopilot:
         self._vehicle_mode = None
 
     def command(self, name: str) -> CommandReply:
-        """An operator command (``COMMANDS``); an unknown one is rejected, never raised."""
+        """An operator command (``modes.COMMANDS``); an unknown one is rejected, never raised."""
         if name == "pause":
             self._paused = True
         elif name in ("resume", "engage"):

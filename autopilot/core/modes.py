@@ -50,6 +50,10 @@ from __future__ import annotations
 import enum
 from dataclasses import dataclass
 
+COMMANDS = ("pause", "resume", "engage", "clear_geofence", "arm", "disarm")
+"""The operator commands ``Autopilot.command`` understands (here, beside the mode logic they
+drive, so that the telemetry schema can name them without importing the core)."""
+
 
 class Mode(enum.Enum):
     """The autopilot's mode (module docstring); the value is the name used on the wire."""

@@ -1,6 +1,6 @@
 """Who may command the vehicle over Zenoh, and how often: the operator channel's access control.
 
-Every operator command (``autopilot.core.autopilot.COMMANDS``: pause, resume, engage,
+Every operator command (``autopilot.core.modes.COMMANDS``: pause, resume, engage,
 clear_geofence, arm, disarm) changes the vehicle's state, so commands are obeyed only from
 *authenticated* principals, by Zenoh's own mechanisms:
 

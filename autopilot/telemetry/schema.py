@@ -77,7 +77,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from autopilot.core.autopilot import COMMANDS as CORE_COMMANDS
+from autopilot.core.modes import COMMANDS as CORE_COMMANDS
 
 SCHEMA_VERSION = 1
 DEFAULT_PREFIX = "uuv/bluerov2"
@@ -276,7 +276,7 @@ def state_to_binary(s: StateSample) -> bytes:
 
 
 COMMANDS = CORE_COMMANDS
-"""The operator commands (the core decides them: ``autopilot.core.autopilot.COMMANDS``)."""
+"""The operator commands (the core decides them: ``autopilot.core.modes.COMMANDS``)."""
 
 
 def encode_command(command: str) -> bytes:
