@@ -14,6 +14,11 @@ Whatever the disk does, the flight goes on:
 
 Subclasses say how to open the file (:meth:`_open`) and how to encode a batch of records
 (:meth:`_encode`).
+
+The writer thread shares the GIL with the control loop: it encodes and writes a batch
+``chunk`` records at a time (:attr:`BackgroundRecorder.chunk`) and yields the GIL between
+chunks (``time.sleep(0)``), so the loop thread, woken by its timer or a datagram, waits for at
+most one chunk's encoding instead of the whole half second's (issue 12: the 1 kHz loop).
 """
 
 from __future__ import annotations
@@ -21,6 +26,7 @@ from __future__ import annotations
 import collections
 import logging
 import threading
+import time
 from collections.abc import Callable
 from pathlib import Path
 from typing import IO, Any
@@ -33,6 +39,9 @@ FailureCallback = Callable[[str], None]
 
 class BackgroundRecorder:
     """A file written by its own thread from a bounded queue (module docstring)."""
+
+    chunk = 64
+    """Records encoded and written between two yields of the GIL (a subclass may change it)."""
 
     def __init__(self, path: str | Path, *, flush_interval: float = 0.5, max_pending: int = 100_000,
                  on_failure: FailureCallback | None = None, name: str = "recorder") -> None:
@@ -118,17 +127,17 @@ class BackgroundRecorder:
     def _write_pending(self) -> None:
         if self._file is None or self.failed is not None:
             return
-        batch = []
-        while self._pending:
-            batch.append(self._pending.popleft())
+        pending, chunk = self._pending, max(1, self.chunk)
         try:
-            if batch:
+            while pending:
+                batch = [pending.popleft() for _ in range(min(chunk, len(pending)))]
                 self._file.write(self._encode(batch))
+                self.records += len(batch)
+                if pending:
+                    time.sleep(0)   # let the control loop have the GIL between chunks
             self._file.flush()
         except (OSError, ValueError) as exc:
             self._fail("write", exc)
-            return
-        self.records += len(batch)
 
     def _run(self) -> None:
         try:

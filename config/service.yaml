@@ -35,6 +35,7 @@ control:
   depth: "off"                    # off | 4dof (heave force as throttle, MANUAL) | depth-hold (ArduSub's ALT_HOLD); needs a path with z
   water_density: 997.0            # kg/m^3 for the pressure depth: fresh 997, sea about 1025
   surface_pressure: null          # Pa at the surface; null = the first pressure samples (start at the surface)
+  realtime_priority: 0            # 1..99: the loop's thread under SCHED_FIFO (Linux, root or CAP_SYS_NICE); 0 = the OS's scheduling
 
 output:
   kind: ardusub-manual            # ardusub-manual | ardusub-rc | ardusub-passthrough | ardusub-guided

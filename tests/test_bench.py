@@ -42,7 +42,7 @@ def test_every_target_is_listed_with_its_recorded_figure_and_measured_ones_get_a
 
 def test_a_baseline_tree_runs_this_trees_cases_in_a_subprocess() -> None:
     # This very tree as its own baseline: the worker loads the case file and times it there.
-    before = measure_baseline(ROOT, "allocation", only="inside limits")
+    before = measure_baseline(ROOT, "allocation", only="pinv+scale (inside limits)")
     assert list(before) == [("allocation", "bluerov2 pinv+scale (inside limits)")]
     assert before[("allocation", "bluerov2 pinv+scale (inside limits)")] > 0.0
 

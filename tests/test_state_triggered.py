@@ -157,6 +157,10 @@ def test_each_state_is_answered_without_waiting_for_the_timer() -> None:
     summary = stats.summary()
     assert summary["state_triggered"] == stats.state_triggered  # reported in the status's loop
     assert vehicle.setpoints, "no MANUAL_CONTROL came back"
+    # most state-triggered cycles ran in the callback of the datagram that crossed the deadline
+    # (the others: more datagrams waited, or the state came over half a period early)
+    print(f"run from the datagram: {stats.from_datagram} of {stats.state_triggered}")
+    assert stats.from_datagram > stats.state_triggered // 2
 
 
 @pytest.mark.integration
@@ -169,6 +173,7 @@ def test_timer_only_loop_is_the_old_one() -> None:
     print(f"timer only: cycles answering the state at their own deadline: {100 * share:.0f} %")
     assert service.stats.state_triggered == 0
     assert service.stats.timer_triggered == service.stats.cycles
+    assert service.stats.from_datagram == 0
 
 
 @pytest.mark.integration
@@ -206,3 +211,75 @@ def test_expects_state_from_the_stamps_interval() -> None:
     assert not sched.expects_state(0.40)  # stopped for 4 intervals: a silent vehicle
     sched.state("SYSTEM_TIME", 5.0, 0.0)  # not a state message: ignored
     assert sched.expects_state(0.20)
+
+
+class _Pending:
+    def __init__(self) -> None:
+        self.waiting = False
+
+    def __call__(self) -> bool:
+        return self.waiting
+
+
+def _direct_scheduler() -> tuple[ControlScheduler, list[tuple[float, float | None]], _Pending]:
+    """A scheduler on a fitted clock (:class:`_Clock`), attached to a datagram hook as the
+    service does; its cycles are recorded as (t, dt)."""
+    sched = ControlScheduler(_Clock(time.monotonic() - 10.0), PERIOD, LoopStats())
+    pending = _Pending()
+    sched.inbound_pending = pending
+    sched.direct = True
+    ran: list[tuple[float, float | None]] = []
+    sched._cycle = lambda t, now, lateness, dt: ran.append((t, dt))
+    return sched, ran, pending
+
+
+def test_a_crossing_datagram_runs_its_cycle_in_the_callback() -> None:
+    import asyncio
+
+    async def scenario() -> tuple[list[tuple[float, float | None]], ControlScheduler]:
+        sched, ran, pending = _direct_scheduler()
+        sched._waker = None
+        loop = asyncio.get_running_loop()
+        now_v = sched.clock.vehicle_time(time.monotonic())
+        t = math.ceil(now_v / PERIOD) * PERIOD - PERIOD   # a deadline just gone by
+        sched._target = t
+        sched._waiting = loop.create_future()
+        sched.state("ATTITUDE", t - 0.002, 0.0)   # before the deadline: nothing
+        sched.datagram_done()
+        assert not ran
+        pending.waiting = True                     # crosses it, but more datagrams wait
+        sched.state("ATTITUDE", t, 0.0)
+        assert not sched._waiting.done(), "in direct mode the datagram hook decides, not state()"
+        sched.datagram_done()
+        assert not ran
+        pending.waiting = False                    # the last datagram of the instant
+        sched.datagram_done()
+        assert len(ran) == 1 and ran[0][0] >= t - 1e-9
+        assert sched._waiting.done(), "the loop task is told the cycle ran"
+        assert sched._ran_direct == ran[0][0] and sched._target is None
+        sched.datagram_done()                      # one cycle per deadline
+        return ran, sched
+
+    ran, sched = asyncio.run(scenario())
+    assert len(ran) == 1
+    assert sched.stats.state_triggered == 1 and sched.stats.from_datagram == 1
+    assert sched.stats.timer_triggered == 0
+
+
+def test_a_datagram_over_half_a_period_early_leaves_the_cycle_to_the_loop() -> None:
+    import asyncio
+
+    async def scenario() -> tuple[list[tuple[float, float | None]], bool]:
+        sched, ran, _ = _direct_scheduler()
+        loop = asyncio.get_running_loop()
+        now_v = sched.clock.vehicle_time(time.monotonic())
+        t = math.ceil(now_v / PERIOD) * PERIOD + 3 * PERIOD   # three periods ahead
+        sched._target = t
+        sched._waiting = loop.create_future()
+        sched.state("ATTITUDE", t, 0.0)   # a stamp at the deadline, but far too early locally
+        sched.datagram_done()
+        return ran, sched._waiting.done()
+
+    ran, woken = asyncio.run(scenario())
+    assert not ran, "a cycle ran more than half a period before its deadline"
+    assert woken, "the loop task was not woken to wait for the earliest moment"

@@ -18,7 +18,8 @@ What is received is filtered, in order, and every drop is counted (:class:`LinkC
    warning, and dropped (a datagram that is one such packet is dropped on its header alone,
    before the CRC and the parse, so a flood from another system is cheap).
 
-Accepted messages go to an optional callback (called on the event loop thread) and to a bounded
+Accepted messages go to an optional callback (called on the event loop thread; a second one,
+``on_datagram``, once a datagram's messages have all been handled) and to a bounded
 queue (:meth:`MavlinkEndpoint.recv` or :meth:`MavlinkEndpoint.drain`; when full, the oldest
 message is dropped and counted). Every accepted inbound packet and every outbound packet can be
 recorded in a .tlog (``recorder``); refused packets are only counted.
@@ -256,6 +257,10 @@ class MavlinkEndpoint(asyncio.DatagramProtocol):
         self.recorder = recorder
         self.packet_taps: list[PacketTap] = []
         """More recorders that also want the direction (``autopilot.service.channel_tap``)."""
+        self.on_datagram: Callable[[], None] | None = None
+        """Called after each datagram has been handled whole (every accepted message's
+        ``on_message`` done, or the datagram refused): the service's state-triggered cycle runs
+        there."""
         self.mav = SafeSigningMAVLink(None, srcSystem=settings.source_system,
                                       srcComponent=settings.source_component)
         self.mav.robust_parsing = True
@@ -328,7 +333,17 @@ class MavlinkEndpoint(asyncio.DatagramProtocol):
 
     # ----------------------------------------------------------------- receive
     def datagram_received(self, data: bytes, addr: tuple[str, int]) -> None:
-        """Parse one datagram; never raises (a bug in a callback is counted and logged)."""
+        """Parse one datagram, then ``on_datagram``; never raises (a bug in a callback is
+        counted and logged)."""
+        self._datagram(data, addr)
+        if self.on_datagram is not None:
+            try:
+                self.on_datagram()
+            except Exception:
+                self.counters.callback_errors += 1
+                log.exception("MAVLink datagram callback failed")
+
+    def _datagram(self, data: bytes, addr: tuple[str, int]) -> None:
         c = self.counters
         c.datagrams_in += 1
         c.bytes_in += len(data)

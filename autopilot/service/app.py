@@ -21,8 +21,11 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import gc
 import logging
 import math
+import os
+import threading
 import time
 from pathlib import Path
 
@@ -329,6 +332,9 @@ class CompanionService:
         sock = transport.get_extra_info("socket") if transport is not None else None
         if sock is not None:  # a state-triggered cycle first reads what already waits
             self.scheduler.inbound_pending = socket_pending(sock)
+        # a state-triggered cycle runs straight from the datagram that crossed its deadline
+        self.endpoint.on_datagram = self.scheduler.datagram_done
+        self.scheduler.direct = True
         if self.gcs is not None:
             try:
                 await self.gcs.open(self.endpoint)
@@ -345,6 +351,11 @@ class CompanionService:
                         "only, never a real vehicle)")
         tel = self.reporter.telemetry
         self.security.at_start(None if tel is None else tel.serves_commands)
+        # Everything built so far (the core, the dialect's classes, numpy, zenoh) lives as long
+        # as the service: out of the collector's sight (unfrozen on close), a collection in
+        # flight only walks what the cycles allocate, not the whole heap (a full one costs ms).
+        gc.freeze()
+        self._realtime()
         tasks = [asyncio.create_task(self._heartbeat_task(), name="heartbeat"),
                  asyncio.create_task(self._supervisor_task(), name="supervisor"),
                  asyncio.create_task(self.scheduler.run(self._cycle, self._stop.is_set, self._sleep),
@@ -373,6 +384,35 @@ class CompanionService:
             await self._shutdown()
         return exit_code
 
+    def _realtime(self) -> None:
+        """``control.realtime_priority``: SCHED_FIFO for this (the loop's) thread at that
+        priority, and for the process's other threads (recorders, telemetry, Zenoh) one below:
+        they share the GIL with the loop, and one preempted by an ordinary process while it
+        holds the GIL would stall the loop as long (a priority inversion). A warning when the
+        OS refuses."""
+        priority = self.config.realtime_priority
+        if not priority:
+            return
+        setter = getattr(os, "sched_setscheduler", None)
+        if setter is None:
+            log.warning("control.realtime_priority %d: not on this platform; normal scheduling", priority)
+            return
+        try:
+            setter(0, os.SCHED_FIFO, os.sched_param(priority))
+        except OSError as exc:
+            log.warning("control.realtime_priority %d refused (%s: needs root or CAP_SYS_NICE); "
+                        "normal scheduling", priority, exc.strerror or exc)
+            return
+        own = threading.get_native_id()
+        others = os.sched_param(max(1, priority - 1))
+        with contextlib.suppress(OSError):
+            for task in os.listdir("/proc/self/task"):
+                if int(task) != own:
+                    with contextlib.suppress(OSError):   # a thread that just ended
+                        setter(int(task), os.SCHED_FIFO, others)
+        log.info("control loop under SCHED_FIFO, priority %d (the service's other threads %d)",
+                 priority, others.sched_priority)
+
     async def _shutdown(self) -> None:
         self.core.stop()
         t = self._vehicle_time(time.monotonic())
@@ -387,6 +427,7 @@ class CompanionService:
         self._close()
 
     def _close(self) -> None:
+        gc.unfreeze()   # what the run froze is collectable again (a process that goes on)
         self.announcer.close()
         self.scheduler.close()
         if self.gcs is not None:

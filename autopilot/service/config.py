@@ -139,6 +139,12 @@ class ServiceConfig:
     """``control.state_trigger``: a cycle runs as soon as the state sample crossing its deadline
     has been handled, the timer as the fallback (``autopilot.service.scheduler``); false: on the
     timer only (the loop before issue 12, kept for comparison: ``sim.bench.service_loop``)."""
+    realtime_priority: int = 0
+    """``control.realtime_priority``: 0 (the default) leaves the scheduling to the OS; 1..99 runs
+    the control loop's thread under ``SCHED_FIFO`` at that priority (Linux, needs root or
+    CAP_SYS_NICE; refused with a warning otherwise), as ArduPilot runs its own main loop on
+    Linux boards: the cycle then preempts ordinary processes the moment its datagram or timer
+    wakes it. Only the loop's thread: the recorder, telemetry and Zenoh threads stay ordinary."""
     lockstep: bool = False
     """``sitl.lockstep``: the vehicle is a lock-stepped SITL (``sim --lockstep``) whose time is
     driven by our setpoints: cycles are triggered by its steps, its stamps are checked against the
@@ -226,6 +232,7 @@ def service_config_from_mapping(data: Mapping[str, Any], source: str) -> Service
     ctl = root.take_section("control")
     rate = ctl.take_float("rate", 100.0, min=1.0, max=1000.0)
     state_trigger = ctl.take_bool("state_trigger", True)
+    realtime_priority = ctl.take_int("realtime_priority", 0, min=0, max=99)
     controller = ctl.take_str("controller", "BB+BSMC")
     gains_file = _resolve(ctl.take_str("gains", "controller.yaml"))
     if controller not in controller_names():
@@ -350,7 +357,7 @@ def service_config_from_mapping(data: Mapping[str, Any], source: str) -> Service
         recording_dir=recording_dir, record_tlog=record_tlog, record_cycles=record_cycles,
         vehicle_model=model, path=path, gcs=gcs, min_rates=min_rates, depth=depth,
         record_mcap=record_mcap, foxglove=foxglove, lockstep=lockstep,
-        state_trigger=state_trigger,
+        state_trigger=state_trigger, realtime_priority=realtime_priority,
     )
 
 

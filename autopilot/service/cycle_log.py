@@ -24,6 +24,7 @@ class CycleLog(BackgroundRecorder):
                  flush_interval: float = 0.5, max_pending: int = 20_000,
                  on_failure: FailureCallback | None = None) -> None:
         self.columns = tuple(columns)
+        self._row_format = ",".join(["%.9g"] * len(self.columns)) + "\n"
         super().__init__(os.fspath(path), flush_interval=flush_interval, max_pending=max_pending,
                          on_failure=on_failure, name="cycle log")
 
@@ -45,4 +46,6 @@ class CycleLog(BackgroundRecorder):
         return ",".join(self.columns) + "\n"
 
     def _encode(self, records: list[Any]) -> str:
-        return "".join(",".join(f"{v:.9g}" for v in r) + "\n" for r in records)
+        # one C-level format per row (the writer thread holds the GIL meanwhile)
+        fmt = self._row_format
+        return "".join([fmt % tuple(r) for r in records])

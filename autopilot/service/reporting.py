@@ -16,6 +16,7 @@ import math
 import time
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
@@ -58,6 +59,14 @@ def depth_values(result: StepResult) -> tuple[float, float, float, float, float,
             result.setpoint.achieved_heave if heave is not None else nan)
 
 StatusText = Callable[[str, int], None]
+
+_ZERO = np.zeros(3)
+_ZERO.flags.writeable = False   # shared by every cycle without an estimate: never written
+
+
+def _floats(v: Any) -> Any:
+    """A 3-vector's values as Python floats, cheaply (one C call for an array)."""
+    return v.tolist() if type(v) is np.ndarray else v
 
 
 class Reporter:
@@ -175,21 +184,26 @@ class Reporter:
         self.event(t, "mode", tr.target.value, tr.reason)
 
     def cycle(self, result: StepResult, lateness: float, compute: float) -> None:
-        """One cycle's state sample and cycle-log row."""
+        """One cycle's state sample and cycle-log row (after the setpoint was sent: nothing here
+        delays it). Only what a consumer takes is built: the telemetry sample when telemetry or
+        the channels are on, the row when ``cycles.csv`` is recorded."""
         self._seq += 1
-        zero = np.zeros(3)
+        publish = self.telemetry is not None or self.channels is not None
+        cycle_log = self.cycle_log
+        if not publish and cycle_log is None:
+            return
         est, ref, command, setpoint, t = (result.estimate, result.reference, result.command,
                                           result.setpoint, result.t)
-        eta = est.eta if est is not None else zero
-        nu = est.nu if est is not None else zero
+        eta = est.eta if est is not None else _ZERO
+        nu = est.nu if est is not None else _ZERO
         eta_ref = ref.eta if ref is not None else eta
-        eta_ref_dot = ref.eta_dot if ref is not None else zero
-        error = np.array([eta_ref[0] - eta[0], eta_ref[1] - eta[1],
-                          wrap_angle_float(float(eta_ref[2] - eta[2]))])
-        v_c = command.velocity if command is not None else zero
+        v_c = command.velocity if command is not None else _ZERO
         tau = result.tau_sent
         failsafe = bool(result.causes) and result.mode is Mode.FAILSAFE
-        if self.telemetry is not None or self.channels is not None:
+        if publish:
+            eta_ref_dot = ref.eta_dot if ref is not None else _ZERO
+            error = np.array([eta_ref[0] - eta[0], eta_ref[1] - eta[1],
+                              wrap_angle_float(float(eta_ref[2] - eta[2]))])
             internals = ({k: np.asarray(v, dtype=float) for k, v in command.internals.items()
                           if np.size(v) == 3} if command is not None else {})
             if result.depth is not None:  # the depth channel, as two 3-vector internals (schema)
@@ -208,7 +222,8 @@ class Reporter:
                     setpoint.message.get_type() if setpoint.message is not None else "",
                     setpoint.scaled, result.mode.value, result.engaged, failsafe,
                     tuple(sorted(c.value for c in result.causes))))
-        if self.cycle_log is not None:
-            self.cycle_log.write([t, *eta, *nu, *eta_ref, *v_c, *tau, *setpoint.achieved_tau,
-                                  float(result.engaged), float(failsafe),
-                                  lateness * 1e3, compute * 1e6, *depth_values(result)])
+        if cycle_log is not None:
+            cycle_log.write([t, *_floats(eta), *_floats(nu), *_floats(eta_ref), *_floats(v_c),
+                             *_floats(tau), *_floats(setpoint.achieved_tau),
+                             float(result.engaged), float(failsafe),
+                             lateness * 1e3, compute * 1e6, *depth_values(result)])

@@ -16,6 +16,13 @@ on what woke it. Two things can wake it (both counted in :class:`LoopStats`):
   newest stamp and the stamps' interval), a grace of half a period to wait for it. A silent
   vehicle therefore still gets its cycles (neutral setpoints, the watchdog), on time.
 
+**Straight from the datagram** (:meth:`ControlScheduler.datagram_done`, attached by the service to
+its MAVLink endpoint): a state-triggered cycle runs inside the callback of the datagram whose
+state crossed its deadline, as soon as that datagram has been handled whole and nothing else
+waits in the socket, without a turn of the event loop in between. The cycle's time, its
+overrun accounting and what it computes are the same as when the loop task runs it; the task
+only moves on to the next deadline.
+
 A deadline already passed is skipped and counted as an overrun, and the skipped time is passed on
 as the real ``dt``. Before the clock is fitted the loop ticks on local time so the core still
 runs (and sends neutral). The waker (``autopilot.service.waker``: a timerfd on Linux, else a
@@ -96,12 +103,15 @@ def _window() -> deque[float]:
 class LoopStats:
     """Loop timing: counts since start, lateness and compute time of the last 2000 cycles (s).
     ``state_triggered`` / ``timer_triggered``: cycles woken by the state sample crossing their
-    deadline / by the timer fallback (module doc); ``cycles`` is their sum."""
+    deadline / by the timer fallback (module doc); ``cycles`` is their sum. ``from_datagram``:
+    the state-triggered cycles run straight from the datagram callback
+    (:meth:`ControlScheduler.datagram_done`)."""
 
     cycles: int = 0
     overruns: int = 0
     state_triggered: int = 0
     timer_triggered: int = 0
+    from_datagram: int = 0
     lateness: deque[float] = field(default_factory=_window)
     compute: deque[float] = field(default_factory=_window)
 
@@ -224,6 +234,14 @@ class ControlScheduler:
         self._newest_local = -math.inf    # local s: when it was handled
         self._intervals: deque[float] = deque(maxlen=16)
         self._stamp_resets = clock.resets
+        self.direct = False
+        """True when :meth:`datagram_done` is called after every inbound datagram (the service's
+        endpoint): a state-triggered cycle then runs straight from the datagram callback."""
+        self._cycle: CycleCallback | None = None
+        self._stopped: Callable[[], bool] = lambda: False
+        self._t_prev: float | None = None
+        self._ran_direct: float | None = None   # vehicle s of the cycle run from a datagram
+        self._direct_error: BaseException | None = None
         self.ready: Callable[[], bool] | None = None
         """Lockstep: no cycle (no setpoint, so no step of the SITL) until this is true (the
         session has configured the vehicle: its stream requests, arming and mode then land
@@ -246,7 +264,45 @@ class ControlScheduler:
             self._newest = stamp
             self._newest_local = local
         target = self._target
-        if target is not None and stamp >= target - STAMP_TOLERANCE_S:
+        if target is not None and stamp >= target - STAMP_TOLERANCE_S and not self._direct_wait:
+            self.wake()
+
+    @property
+    def _direct_wait(self) -> bool:
+        """The current wait may end in :meth:`datagram_done` (a timed, state-triggered wait with
+        the endpoint's datagram hook attached)."""
+        return self.direct and not self.lockstep and self.state_trigger
+
+    def datagram_done(self) -> None:
+        """An inbound datagram has been handled whole (all its messages fused). If its state
+        crossed the awaited deadline, run that cycle here and now, unless more datagrams wait in
+        the socket (the next one's call decides) or the deadline is more than
+        ``EARLY_FRACTION`` of a period ahead (the loop task waits for it then)."""
+        target = self._target
+        if target is None or not self._direct_wait or not self._crossed(target):
+            return
+        pending = self.inbound_pending
+        if pending is not None and pending():
+            return
+        cycle = self._cycle
+        if cycle is None or self._stopped() or self._ran_direct is not None:
+            self.wake()
+            return
+        clock, period = self.clock, self.period
+        deadline = clock.local_time(target)
+        now = time.monotonic()
+        if deadline - EARLY_FRACTION * period > now:
+            self.wake()   # too early: the loop task waits for the earliest moment
+            return
+        self._target = None   # one cycle per deadline, whatever arrives next
+        t = self._skip_missed(target, now)
+        self._ran_direct = t
+        self.stats.from_datagram += 1
+        try:
+            self._run_cycle(cycle, t, now, max(0.0, now - deadline), True)
+        except BaseException as exc:   # re-raised by the loop task: a failing cycle stops the service
+            self._direct_error = exc
+        finally:
             self.wake()
 
     def wake(self) -> None:
@@ -309,17 +365,43 @@ class ControlScheduler:
                 return
             await asyncio.sleep(0)
 
+    def _skip_missed(self, t_next: float, now: float) -> float:
+        """``t_next`` moved past the deadlines already gone by at local ``now`` (counted as
+        overruns)."""
+        period = self.period
+        late_v = self.clock.vehicle_time(now) - t_next
+        if late_v > period:
+            missed = int(late_v // period)
+            self.stats.overruns += missed
+            t_next += missed * period
+        return t_next
+
+    def _run_cycle(self, cycle: CycleCallback, t: float, now: float, lateness: float,
+                   triggered: bool) -> None:
+        """Count the cycle at vehicle time ``t`` (s) by what woke it and run it; ``dt`` since the
+        previous one (at most ten periods)."""
+        period, stats = self.period, self.stats
+        if triggered:
+            stats.state_triggered += 1
+        else:
+            stats.timer_triggered += 1
+        t_prev = self._t_prev
+        dt = t - t_prev if t_prev is not None and t > t_prev else period
+        self._t_prev = t
+        cycle(t, now, lateness, min(dt, 10 * period))
+
     # -- the loop ----------------------------------------------------------------------------
 
     async def run(self, cycle: CycleCallback, stopped: Callable[[], bool],
                   sleep: Callable[[float], Awaitable[None]]) -> None:
-        """The loop (a task): wait for each cycle's trigger, then ``cycle(...)``."""
+        """The loop (a task): wait for each cycle's trigger, then ``cycle(...)`` (or let
+        :meth:`datagram_done` run it)."""
         self._waker = make_waker(asyncio.get_running_loop())
+        self._cycle, self._stopped = cycle, stopped
         period = self.period
         clock = self.clock
         stats = self.stats
         t_next: float | None = None
-        t_prev: float | None = None
         resets = clock.resets
         last_triggered = True
         unsynced_sent = -math.inf
@@ -342,7 +424,7 @@ class ControlScheduler:
                 continue
             if t_next is None or resets != clock.resets:
                 resets = clock.resets
-                t_prev = None
+                self._t_prev = None
                 if self.lockstep:
                     latest = clock.latest
                     assert latest is not None  # synced
@@ -352,21 +434,24 @@ class ControlScheduler:
             if self.lockstep:
                 t_next, lateness, last_triggered = await self._lockstep_wait(t_next, last_triggered)
             else:
-                t_next, lateness, last_triggered = await self._timed_wait(t_next)
+                waited = await self._timed_wait(t_next)
+                if self._direct_error is not None:
+                    error, self._direct_error = self._direct_error, None
+                    raise error
+                if waited is None:   # run from the datagram that crossed it
+                    assert self._ran_direct is not None
+                    t_next, self._ran_direct = self._ran_direct + period, None
+                    continue
+                t_next, lateness, last_triggered = waited
             if stopped():
                 break
-            if last_triggered:
-                stats.state_triggered += 1
-            else:
-                stats.timer_triggered += 1
-            dt = t_next - t_prev if t_prev is not None and t_next > t_prev else period
-            cycle(t_next, time.monotonic(), lateness, min(dt, 10 * period))
-            t_prev = t_next
+            self._run_cycle(cycle, t_next, time.monotonic(), lateness, last_triggered)
             t_next += period
 
-    async def _timed_wait(self, t_next: float) -> tuple[float, float, bool]:
+    async def _timed_wait(self, t_next: float) -> tuple[float, float, bool] | None:
         """A real vehicle (or a free-running SITL): the state sample crossing ``t_next``, or the
-        timer; returns (the cycle's vehicle time, lateness s, state-triggered)."""
+        timer; returns (the cycle's vehicle time, lateness s, state-triggered), or None when
+        :meth:`datagram_done` ran the cycle meanwhile."""
         clock, period = self.clock, self.period
         deadline = clock.local_time(t_next)
         # Always yield to the event loop, even when late: received datagrams (the state,
@@ -381,6 +466,8 @@ class ControlScheduler:
                 await self._wait(t_next, deadline + grace)
             else:
                 await asyncio.sleep(0)
+        if self._ran_direct is not None or self._direct_error is not None:
+            return None
         triggered = self._crossed(t_next)
         if triggered:
             earliest = deadline - EARLY_FRACTION * period
@@ -389,11 +476,7 @@ class ControlScheduler:
                 await self._waker.wait_until(earliest)
             await self._drain()
         now = time.monotonic()
-        late_v = clock.vehicle_time(now) - t_next
-        if late_v > period:
-            missed = int(late_v // period)
-            self.stats.overruns += missed
-            t_next += missed * period
+        t_next = self._skip_missed(t_next, now)
         return t_next, max(0.0, now - deadline), triggered
 
     async def _lockstep_wait(self, t_next: float, last_triggered: bool) -> tuple[float, float, bool]:

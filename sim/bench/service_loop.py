@@ -53,6 +53,7 @@ import select
 import shutil
 import signal
 import socket
+import struct
 import subprocess
 import sys
 import tempfile
@@ -448,16 +449,32 @@ def format_results(results: Sequence[RateResult]) -> str:
 
 # ------------------------------------------------------------------------------- issue 12
 
+_SO_TIMESTAMPNS = getattr(socket, "SO_TIMESTAMPNS", 35)   # Linux: kernel receive stamps (timespec)
+_TIMESPEC = struct.Struct("@qq")
+
 class Relay:
     """A UDP relay on loopback between the service (udpout to :attr:`port`) and a vehicle at
     ``vehicle``: every datagram is forwarded both ways, and the latency from each ATTITUDE sent on
     to the service to the first MANUAL_CONTROL that comes back after it is recorded (a MAVLink 2
-    header's message id is read in place; nothing is parsed on the timed path)."""
+    header's message id is read in place; nothing is parsed on the timed path).
+
+    The figure is the service's alone, counted honestly: an ATTITUDE is stamped (wall clock, s)
+    just *before* the relay's ``sendto`` puts it in the service's socket (loopback delivers in
+    the sender's call, so the service may even have handled it before that call returns), and a
+    MANUAL_CONTROL by the kernel as it lands in the relay's socket (``SO_TIMESTAMPNS``: the
+    moment the service's ``sendto`` delivered it), so neither the relay's own wake-up nor its
+    turn at the CPU counts. Where the kernel gives no stamp the relay's clock on reading is used
+    (later: an upper bound)."""
 
     def __init__(self, vehicle: tuple[str, int]) -> None:
         self.vehicle = vehicle
         self.to_service = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.to_service.bind(("127.0.0.1", 0))
+        try:
+            self.to_service.setsockopt(socket.SOL_SOCKET, _SO_TIMESTAMPNS, 1)
+            self.kernel_stamps = True
+        except OSError:
+            self.kernel_stamps = False
         self.to_vehicle = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.to_vehicle.bind(("127.0.0.1", 0))
         self.port = int(self.to_service.getsockname()[1])
@@ -484,6 +501,15 @@ class Relay:
                 break
         return out
 
+    @staticmethod
+    def _kernel_stamp(ancdata: list[tuple[int, int, bytes]]) -> float | None:
+        """The SO_TIMESTAMPNS receive time (s, wall clock) in a ``recvmsg`` answer, if any."""
+        for level, kind, payload in ancdata:
+            if level == socket.SOL_SOCKET and kind == _SO_TIMESTAMPNS and len(payload) >= 16:
+                sec, nsec = _TIMESPEC.unpack_from(payload)
+                return sec + nsec * 1e-9
+        return None
+
     def _run(self) -> None:
         pending: float | None = None
         socks = [self.to_service, self.to_vehicle]
@@ -491,11 +517,16 @@ class Relay:
             ready, _, _ = select.select(socks, [], [], 0.1)
             for sock in ready:
                 try:
-                    data, addr = sock.recvfrom(65535)
+                    if sock is self.to_service:
+                        data, anc, _, addr = sock.recvmsg(65535, 256)
+                    else:
+                        data, addr = sock.recvfrom(65535)
                 except OSError:
                     continue
                 if sock is self.to_service:   # from the service: on to the vehicle
-                    arrived = time.perf_counter()
+                    arrived = self._kernel_stamp(anc) if self.kernel_stamps else None
+                    if arrived is None:
+                        arrived = time.time()
                     self.service = addr
                     self.to_vehicle.sendto(data, self.vehicle)
                     if pending is not None and mavlink2.MAVLINK_MSG_ID_MANUAL_CONTROL in self._ids(data):
@@ -503,11 +534,13 @@ class Relay:
                             self.latencies.append(arrived - pending)
                         pending = None
                 elif self.service is not None:   # from the vehicle: on to the service
+                    is_state = mavlink2.MAVLINK_MSG_ID_ATTITUDE in self._ids(data)
+                    sent = time.time()
                     self.to_service.sendto(data, self.service)
-                    if mavlink2.MAVLINK_MSG_ID_ATTITUDE in self._ids(data):
+                    if is_state:
                         if pending is not None and self.recording:
                             self.unanswered += 1
-                        pending = time.perf_counter()
+                        pending = sent
 
     def close(self) -> None:
         self._stop = True
@@ -550,16 +583,25 @@ class RelayLatency:
     unanswered: int
     p50_ms: float
     p99_ms: float
+    realtime_priority: int = 0
+
+    @property
+    def label(self) -> str:
+        loop = "state-triggered" if self.state_trigger else "timer only (before)"
+        return f"{loop}, SCHED_FIFO {self.realtime_priority}" if self.realtime_priority else loop
 
 
-def measure_relay_latency(state_trigger: bool, messages: int = 1000, settle: float = 4.0) -> RelayLatency:
+def measure_relay_latency(state_trigger: bool, messages: int = 1000, settle: float = 4.0,
+                          realtime_priority: int = 0) -> RelayLatency:
     """The SITL at real time, the relay, the service at 100 Hz (default streams): the latency of
-    at least ``messages`` ATTITUDEs after ``settle`` s (start-up)."""
+    at least ``messages`` ATTITUDEs after ``settle`` s (start-up); ``realtime_priority`` > 0 runs
+    the service's loop under SCHED_FIFO (``control.realtime_priority``)."""
     tmp = Path(tempfile.mkdtemp(prefix="uuv-bench-relay-"))
     sitl, port = _sitl()
     relay = Relay(("127.0.0.1", port))
     seconds = settle + messages / 50.0 + 2.0
-    service = _service(_config(tmp, "relay", state_trigger=state_trigger), relay.port, tmp / "rec",
+    rt = {"realtime_priority": realtime_priority} if realtime_priority else {}
+    service = _service(_config(tmp, "relay", state_trigger=state_trigger, **rt), relay.port, tmp / "rec",
                        seconds + 10.0)
     try:
         time.sleep(settle)
@@ -577,7 +619,7 @@ def measure_relay_latency(state_trigger: bool, messages: int = 1000, settle: flo
     lat = np.asarray(relay.latencies) * 1e3
     shutil.rmtree(tmp, ignore_errors=True)
     return RelayLatency(state_trigger, int(lat.size), relay.unanswered,
-                        *_p50_p99(lat))
+                        *_p50_p99(lat), realtime_priority)
 
 
 @dataclass(frozen=True)
@@ -587,18 +629,22 @@ class SitlRate:
     missed: int
     lateness_p50_ms: float
     lateness_p99_ms: float
+    realtime_priority: int = 0
 
     @property
     def missed_share(self) -> float:
         return self.missed / max(1, self.cycles + self.missed)
 
 
-def measure_sitl_rate(rate: float = 1000.0, seconds: float = 10.0, settle: float = 4.0) -> SitlRate:
+def measure_sitl_rate(rate: float = 1000.0, seconds: float = 10.0, settle: float = 4.0,
+                      realtime_priority: int = 0) -> SitlRate:
     """The service at ``rate`` Hz against the SITL at real time (not lock-stepped) for
-    ``seconds`` s after ``settle``: missed cycles are the gaps in ``cycles.csv`` while engaged."""
+    ``seconds`` s after ``settle``: missed cycles are the gaps in ``cycles.csv`` while engaged;
+    ``realtime_priority`` > 0: the loop under SCHED_FIFO (``control.realtime_priority``)."""
     tmp = Path(tempfile.mkdtemp(prefix="uuv-bench-1khz-"))
     sitl, port = _sitl()
-    service = _service(_config(tmp, f"rate{int(rate)}", rate=float(rate)), port, tmp / "rec",
+    rt = {"realtime_priority": realtime_priority} if realtime_priority else {}
+    service = _service(_config(tmp, f"rate{int(rate)}", rate=float(rate), **rt), port, tmp / "rec",
                        settle + seconds)
     try:
         service.wait(settle + seconds + 30.0)
@@ -616,7 +662,7 @@ def measure_sitl_rate(rate: float = 1000.0, seconds: float = 10.0, settle: float
     missed = int(np.sum(np.maximum(0, np.round(np.diff(t) * rate) - 1))) if t.size > 1 else 0
     shutil.rmtree(tmp, ignore_errors=True)
     return SitlRate(rate, int(t.size), missed,
-                    *_p50_p99(late))
+                    *_p50_p99(late), realtime_priority)
 
 
 @dataclass(frozen=True)
@@ -745,7 +791,7 @@ def measure_answer_latency(state_trigger: bool, seconds: float = 12.0, settle: f
                          *_p50_p99(arr))
 
 
-def format_issue12(latency: Sequence[RelayLatency], rate: SitlRate | None,
+def format_issue12(latency: Sequence[RelayLatency], rate: SitlRate | Sequence[SitlRate] | None,
                    demos: Sequence[DemoRun], answers: Sequence[AnswerLatency] = ()) -> str:
     lines: list[str] = []
     if answers:
@@ -760,17 +806,19 @@ def format_issue12(latency: Sequence[RelayLatency], rate: SitlRate | None,
         lines += ["| loop | ATTITUDEs | unanswered | state -> setpoint p50 ms | p99 ms |",
                   "|---|---|---|---|---|"]
         for r in latency:
-            lines.append(f"| {'state-triggered' if r.state_trigger else 'timer only (before)'} | "
+            lines.append(f"| {r.label} | "
                          f"{r.messages} | {r.unanswered} | {r.p50_ms:.2f} | {r.p99_ms:.2f} |")
-        by = {r.state_trigger: r for r in latency}
+        by = {r.state_trigger: r for r in latency if not r.realtime_priority}
         if True in by and False in by and by[True].p99_ms > 0:
             lines.append(f"\np99 timer / state-triggered: {by[False].p99_ms / by[True].p99_ms:.1f}x; "
                          f"p50: {by[False].p50_ms / max(by[True].p50_ms, 1e-9):.1f}x (target p99 < 1 ms)")
-    if rate is not None:
-        lines.append(f"\nservice at {rate.rate_hz:.0f} Hz against the SITL at real time: "
-                     f"{rate.cycles} engaged cycles, {rate.missed} missed "
-                     f"({100 * rate.missed_share:.2f} %, target < 1 %), lateness p50/p99 "
-                     f"{rate.lateness_p50_ms:.2f}/{rate.lateness_p99_ms:.2f} ms")
+    rates = [] if rate is None else [rate] if isinstance(rate, SitlRate) else list(rate)
+    for r1 in rates:
+        how = f", SCHED_FIFO {r1.realtime_priority}" if r1.realtime_priority else ""
+        lines.append(f"\nservice at {r1.rate_hz:.0f} Hz{how} against the SITL at real time: "
+                     f"{r1.cycles} engaged cycles, {r1.missed} missed "
+                     f"({100 * r1.missed_share:.2f} %, target < 1 %), lateness p50/p99 "
+                     f"{r1.lateness_p50_ms:.2f}/{r1.lateness_p99_ms:.2f} ms")
     if demos:
         lines += ["", "| demo | wall s (whole command) | per path: missed cycles, wall s | exit |",
                   "|---|---|---|---|"]
@@ -794,6 +842,9 @@ def main(argv: list[str] | None = None) -> int:
                              "rate sweep and the demo load); default %(default)s")
     parser.add_argument("--messages", type=int, default=1000, help="ATTITUDEs per relay run")
     parser.add_argument("--demo-duration", type=float, default=60.0, help="demo s per path")
+    parser.add_argument("--realtime-priority", type=int, default=0,
+                        help="also measure relay and 1khz with the loop under SCHED_FIFO at this "
+                             "priority (control.realtime_priority; needs root); 0: not (default)")
     args = parser.parse_args(argv)
     only = {w.strip() for w in args.only.split(",") if w.strip()}
     if "sweep" in only:
@@ -805,9 +856,13 @@ def main(argv: list[str] | None = None) -> int:
               f"SITL CPU {100 * demo.sitl_cpu_share:.0f} %")
     answers = ([measure_answer_latency(trigger) for trigger in (False, True)]
                if "answer" in only else [])
+    rt = args.realtime_priority
     latency = ([measure_relay_latency(trigger, args.messages) for trigger in (False, True)]
+               + ([measure_relay_latency(True, args.messages, realtime_priority=rt)] if rt else [])
                if "relay" in only else [])
-    rate = measure_sitl_rate(1000.0, max(args.seconds, 10.0)) if "1khz" in only else None
+    rate = ([measure_sitl_rate(1000.0, max(args.seconds, 10.0))]
+            + ([measure_sitl_rate(1000.0, max(args.seconds, 10.0), realtime_priority=rt)] if rt else [])
+            if "1khz" in only else None)
     demos = ([measure_demo(lockstep, args.demo_duration) for lockstep in (True, False)]
              if "demo" in only else [])
     if answers or latency or rate or demos:

@@ -312,10 +312,10 @@ class SitlServer:
                     self._send(self.vehicle.handle_datagram(pkt))
             packets = self.vehicle.step(self.dt)
             step += 1
-            if self.truth is not None:
+            self._send(packets)
+            if self.truth is not None:  # after the send: the companion computes meanwhile
                 self.truth.record(self.vehicle.state, self.vehicle.pwm,
                                   self.vehicle.plant.current.at(self.vehicle.t))
-            self._send(packets)
             now = time.monotonic()
             if now - deadline > MAX_LAG:
                 self.overruns += 1
