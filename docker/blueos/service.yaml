@@ -41,6 +41,7 @@ control:
   depth: "off"                    # off | 4dof (MANUAL) | depth-hold (ALT_HOLD, the pilot selects it); a path with z
   water_density: 997.0            # kg/m^3: fresh 997; set about 1025 for sea water
   surface_pressure: null          # Pa; null = the first samples (start the extension at the surface)
+  realtime_priority: 0            # 1..99: the loop under SCHED_FIFO (BlueOS extensions run as root); 0 = off
 
 output:
   kind: ardusub-manual            # ardusub-manual | ardusub-rc | ardusub-passthrough | ardusub-guided
