@@ -12,6 +12,7 @@ the file without reading the code. Validation is strict: unknown keys are errors
 
 from __future__ import annotations
 
+import copy
 import functools
 import importlib.resources
 import math
@@ -98,15 +99,26 @@ class _UniqueKeyLoader(yaml.SafeLoader):
         return super().construct_mapping(node, deep=deep)
 
 
+@functools.lru_cache(maxsize=64)
+def _parsed(text: str) -> Any:
+    """The YAML document ``text`` parsed (a SafeLoader: no arbitrary objects), kept for the next
+    read of the same text. Callers get a copy (``load_yaml``): the cached value is never handed out."""
+    return yaml.load(text, Loader=_UniqueKeyLoader)
+
+
 def load_yaml(path: str | os.PathLike[str]) -> dict[str, Any]:
-    """Read one YAML mapping; a missing file, bad YAML or a non-mapping raises ConfigError."""
+    """Read one YAML mapping; a missing file, bad YAML or a non-mapping raises ConfigError.
+
+    The file is read every time; its parse is cached by its text (a study builds a controller
+    per run from the same gains file), so an edited file is always parsed anew. The mapping
+    returned is the caller's own (a deep copy of the cached parse)."""
     p = Path(path)
     try:
         text = p.read_text()
     except OSError as exc:
         raise ConfigError(str(p), "<file>", f"cannot read: {exc.strerror or exc}") from exc
     try:
-        data = yaml.load(text, Loader=_UniqueKeyLoader)  # a SafeLoader: no arbitrary objects
+        data = copy.deepcopy(_parsed(text))
     except yaml.YAMLError as exc:
         raise ConfigError(str(p), "<file>", f"invalid YAML: {exc}") from exc
     if data is None:

@@ -8,6 +8,7 @@ vehicles (shape ``(N, 3)`` steps N vehicles in one call). Frames: ``eta`` is the
 
 from __future__ import annotations
 
+from collections.abc import ItemsView, Iterator, KeysView, Mapping, ValuesView
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -86,6 +87,51 @@ class Reference:
         return base + extra
 
 
+class BlockInternals(Mapping[str, Array]):
+    """A law's internals as views of the rows of its output block: ``self[name]`` is
+    ``block[rows[name]]``, shape (..., 3). The views are made on first use (a step's internals
+    are mostly not read one by one: the offline runner logs the block itself), then kept. A
+    read-only mapping; the block belongs to the step that made it (no later step writes it)."""
+
+    __slots__ = ("_block", "_rows", "_views")
+
+    def __init__(self, block: Array, rows: Mapping[str, int]) -> None:
+        self._block = block
+        self._rows = rows
+        self._views: dict[str, Array] | None = None
+
+    def _made(self) -> dict[str, Array]:
+        views = self._views
+        if views is None:
+            block = self._block
+            views = self._views = {key: block[row] for key, row in self._rows.items()}
+        return views
+
+    def __getitem__(self, key: str) -> Array:
+        return self._made()[key]
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self._rows)
+
+    def __len__(self) -> int:
+        return len(self._rows)
+
+    def __contains__(self, key: object) -> bool:
+        return key in self._rows
+
+    def keys(self) -> KeysView[str]:
+        return self._rows.keys()
+
+    def items(self) -> ItemsView[str, Array]:
+        return self._made().items()
+
+    def values(self) -> ValuesView[Array]:
+        return self._made().values()
+
+    def __repr__(self) -> str:
+        return f"BlockInternals({self._made()!r})"
+
+
 @dataclass(frozen=True)
 class Command:
     """A controller's output for one step.
@@ -93,13 +139,31 @@ class Command:
     ``velocity`` is V_c (body FRD), ``tau`` the body wrench to apply (after the soft start),
     ``internals`` the law's inner signals for telemetry and plots (e.g. ``"L_kin"`` the
     kinematic shunting outputs, ``"S"`` the sliding surface, ``"L_dyn"``), each ``(..., 3)``.
+
+    A law that writes its outputs into one block (``autopilot.control.HybridController``: the
+    ``(ROWS, ..., 3)`` block of autopilot/control/law_kernels.py) also hands out ``block`` and
+    ``rows``, the row of the block each internal is (``internals[name]`` is
+    ``block[rows[name]]``), so that a caller can copy every internal at once; ``rows`` is the
+    same object from step to step while the law's internals keep their names. Both None for
+    any other law. The block is this step's own: no later step writes into it.
     """
 
     velocity: Array
     tau: Array
-    internals: dict[str, Array] = field(default_factory=dict)
+    internals: Mapping[str, Array] = field(default_factory=dict)
     heave: HeaveCommand | None = None
     """The heave channel's command when the reference has depth and a heave law flies it."""
+    block: Array | None = None
+    rows: Mapping[str, int] | None = None
+
+    @classmethod
+    def of_block(cls, velocity: Array, tau: Array, block: Array, rows: Mapping[str, int]) -> Command:
+        """The command of a law's output block (internals ``BlockInternals(block, rows)``), built
+        without the frozen ``__init__``'s per-field ``object.__setattr__`` (the hot path's)."""
+        cmd = object.__new__(cls)
+        cmd.__dict__.update(velocity=velocity, tau=tau, internals=BlockInternals(block, rows),
+                            heave=None, block=block, rows=rows)
+        return cmd
 
 
 @dataclass(frozen=True)

@@ -40,7 +40,8 @@ from autopilot.core.mission import Mission
 from autopilot.core.modes import Mode
 from autopilot.core.output import IdealActuator, OutputModel
 from autopilot.estimation import StateEstimator
-from autopilot.state import Estimate, Reference
+from autopilot.guidance.paths import Circle, StraightLine
+from autopilot.state import Command, Estimate, Reference
 from autopilot.vehicle.kernels import model_params
 from autopilot.vehicle.model import VehicleModel
 from sim.metrics import DEFAULT_SETTLE_S, RunMetrics, compute_metrics
@@ -66,6 +67,10 @@ class Trajectory(Protocol):
         ...
 
 
+_FLOAT_PATHS = (StraightLine, Circle)
+"""The paths whose ``sample_values(t)`` gives ``sample(t)``'s nine values as floats."""
+
+
 class SimulationError(RuntimeError):
     """The closed loop could not continue (non-finite state or command); says at which step."""
 
@@ -86,6 +91,17 @@ class StackedPath:
 
     def sample(self, t: float) -> Reference:
         """Every path's NED reference at t (s), stacked on a leading vehicle axis."""
+        values = []
+        for p in self.paths:
+            if type(p) not in _FLOAT_PATHS:
+                return self._sample_each(t)
+            values.append(p.sample_values(t))  # type: ignore[attr-defined]  # nine floats, no arrays
+        n = len(self.paths)
+        out = np.empty((3, n, 3))
+        out[...] = np.array(values).reshape(n, 3, 3).transpose(1, 0, 2)
+        return Reference(out[0], out[1], out[2], float(t))
+
+    def _sample_each(self, t: float) -> Reference:
         out = np.empty((3, len(self.paths), 3))
         eta, eta_dot, eta_ddot = out
         for i, p in enumerate(self.paths):
@@ -274,11 +290,14 @@ def run_many(model: VehicleModel, setups: Sequence[RunSetup], duration: float, d
 
 
 class _SharedSample:
-    """A path sampled once per step for every loop that flies it, widened to a batch's shape."""
+    """A path sampled once per step for every loop that flies it, widened to a batch's shape.
+    ``source``: the path's sampler of no batch, when this one widens its samples (so a path that
+    loops of several batch shapes fly is still sampled once per step)."""
 
-    def __init__(self, path: Trajectory, batch: int | None) -> None:
+    def __init__(self, path: Trajectory, batch: int | None, source: _SharedSample | None = None) -> None:
         self.path = path
         self.batch = batch
+        self.source = source
         self.duration = float(getattr(path, "duration", math.inf))
         self._t: float | None = None
         self._ref: Reference | None = None
@@ -286,7 +305,7 @@ class _SharedSample:
     def sample(self, t: float) -> Reference:
         """The path's NED reference at t (s), ``(batch, 3)`` arrays for a batch."""
         if self._ref is None or self._t != t:
-            ref = self.path.sample(t)
+            ref = self.path.sample(t) if self.source is None else self.source.sample(t)
             self._ref = ref if self.batch is None else _broadcast_reference(ref, self.batch)
             self._t = t
         return self._ref
@@ -334,7 +353,11 @@ class _Loop:
                            and (members is None or self.members is not None) else None)
         key = (id(setup.path), self.core_batch)
         if key not in samplers:
-            samplers[key] = _SharedSample(setup.path, self.core_batch)
+            plain = (id(setup.path), None)
+            if plain not in samplers:
+                samplers[plain] = _SharedSample(setup.path, None)
+            samplers[key] = (samplers[plain] if self.core_batch is None
+                             else _SharedSample(setup.path, self.core_batch, samplers[plain]))
         if setup.autopilot is not None:
             core = setup.autopilot
             if (core.controller is not setup.controller or core.estimator is not estimator
@@ -368,6 +391,12 @@ class _Loop:
         self.vcs = np.empty_like(self.refs)
         self.taus = np.empty_like(self.refs)
         self.internals: dict[str, Array] = {}
+        # The law's block log (Command.block): rows 0 .. _block_rows - 1 of each step's block,
+        # set up by the first step when the law hands out its block with the row map _rows.
+        self._rows: Mapping[str, int] | None = None
+        self._block_rows = 0
+        self._block_shape: tuple[int, ...] | None = None
+        self._block_log = np.empty(0)
         self.n = n
         self._sensed = x  # the state in the core's shape (a view of the plant's rows once bound)
         self._w: Array | None = None
@@ -470,16 +499,36 @@ class _Loop:
             seen = self.seen[k]
             seen[..., :3] = est.eta
             seen[..., 3:] = est.nu
+        block = cmd.block
+        if block is not None and cmd.rows is self._rows and block.shape == self._block_shape:
+            self._block_log[k] = block[:self._block_rows]  # every internal in one copy
+        else:
+            self._log_internals(k, cmd)
+        if not self.ideal:
+            self._record(k, {"tau_cmd": np.reshape(cmd.tau, self.tau.shape),
+                             "saturated": float(setpoint.saturated)})
+        self.tau[...] = applied
+
+    def _log_internals(self, k: int, cmd: Command) -> None:
+        """Step k's internals into the log, one by one; the first step of a law that hands out
+        its block (``Command.block``, ``rows``) sets up the block's log instead, in which each
+        internal's log is a view of its row (``control`` then copies the block whole)."""
         logs = self.internals
+        block, rows = cmd.block, cmd.rows
+        if k == 0 and block is not None and rows is not None and not logs:
+            self._block_rows = max(rows.values(), default=-1) + 1
+            self._block_shape = block.shape
+            self._block_log = np.full((self.n, self._block_rows, *block.shape[1:]), np.nan)
+            for key, row in rows.items():
+                logs[key] = self._block_log[:, row]
+            self._rows = rows
+            self._block_log[k] = block[:self._block_rows]
+            return
         for key, value in cmd.internals.items():
             log = logs.get(key)
             if log is None:
                 log = logs[key] = np.full((self.n, *np.shape(value)), np.nan)
             log[k] = value
-        if not self.ideal:
-            self._record(k, {"tau_cmd": np.reshape(cmd.tau, self.tau.shape),
-                             "saturated": float(setpoint.saturated)})
-        self.tau[...] = applied
 
     def _check_shapes(self, result: StepResult) -> None:
         """The core's arrays have the loop's shape (checked once, on the first step: afterwards
@@ -504,6 +553,7 @@ class _Loop:
                   *self.internals.values()]
         for a in arrays:
             a.setflags(write=False)
+        self._block_log.setflags(write=False)  # the base of the internals' logs, when they are views
         return RunLog(arrays[0], self.states, self.seen, self.refs, self.vcs, self.taus, self.internals)
 
 

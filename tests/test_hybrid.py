@@ -380,3 +380,34 @@ def test_modifying_what_the_controller_returned_does_not_change_its_state():
     est, ref, _ = INPUTS[4]
     x, y = a.step(est, ref, DT, achieved_tau=tau), b.step(est, ref, DT, achieved_tau=tau)
     np.testing.assert_array_equal(x.tau, y.tau)
+
+
+@pytest.mark.parametrize("batch", [None, 2])
+def test_the_held_shape_step_equals_the_shaped_step_and_hands_out_its_block(batch):
+    """A step of float64 arrays of the batch shape the laws hold goes to the kernel as it is;
+    the same inputs as lists (converted and shaped) give the same numbers, the Command's block
+    and row map give the internals, and the row map is the same object at every step."""
+    fast, shaped = build_controller("BB+BSMC", MODEL), build_controller("BB+BSMC", MODEL)
+    eta, nu = np.array([0.5, 0.2, 0.1]), np.array([0.1, 0.05, 0.02])
+    if batch is not None:
+        eta, nu = np.tile(eta, (batch, 1)) + 0.1 * np.arange(batch)[:, None], np.tile(nu, (batch, 1))
+    rows = None
+    for k in range(5):
+        t = k * DT
+        ref = paper_circle().sample(t)  # one reference row (3,) for the whole batch
+        a = fast.step(Estimate(eta, nu, None, t), ref, DT,
+                      achieved_tau=None if k == 0 else a.tau)  # noqa: F821 (set by the previous step)
+        as_lists = Reference(ref.eta.tolist(), ref.eta_dot.tolist(), ref.eta_ddot.tolist(), t)
+        b = shaped.step(Estimate(eta.tolist(), nu.tolist(), None, t), as_lists, DT,
+                        achieved_tau=None if k == 0 else b.tau.tolist())  # noqa: F821
+        np.testing.assert_array_equal(a.tau, b.tau)
+        np.testing.assert_array_equal(a.velocity, b.velocity)
+        assert list(a.internals) == list(b.internals)
+        assert a.block is not None and a.rows is not None
+        for key, value in b.internals.items():
+            np.testing.assert_array_equal(a.internals[key], value, err_msg=key)
+            np.testing.assert_array_equal(a.block[a.rows[key]], value, err_msg=key)
+        assert rows is None or a.rows is rows
+        rows = a.rows
+    with pytest.raises(ValueError, match="batch shape changed"):  # the held shape is still checked
+        fast.step(Estimate(np.zeros((3, 3)), np.zeros((3, 3)), None, 1.0), paper_circle().sample(1.0), DT)

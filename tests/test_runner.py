@@ -254,3 +254,31 @@ def test_bad_noise_values_are_refused() -> None:
         NoiseModel(process_velocity_var=(1e-3, -1.0, 1e-4))
     with pytest.raises(ValueError):
         NoiseModel(period=0.0)
+
+
+class _WithoutBlock:
+    """A law's commands without their block (``Command.block`` None): the runner logs the
+    internals one by one."""
+
+    def __init__(self, law):
+        self.law = law
+        self.name = law.name
+
+    def reset(self):
+        self.law.reset()
+
+    def step(self, estimate, reference, dt, achieved_tau=None):
+        cmd = self.law.step(estimate, reference, dt, achieved_tau=achieved_tau)
+        return Command(cmd.velocity, cmd.tau, dict(cmd.internals.items()))
+
+
+def test_the_block_log_equals_the_internals_logged_one_by_one(model):
+    path = StackedPath((paper_straight(), paper_circle()))
+    with_block = run_closed_loop(model, build_controller("BB+BSMC", model), path, 2.0, DT, np.zeros((2, 6)))
+    one_by_one = run_closed_loop(model, _WithoutBlock(build_controller("BB+BSMC", model)), path, 2.0, DT,
+                                 np.zeros((2, 6)))
+    assert_same_log(with_block, one_by_one)
+    assert list(with_block.internals) == list(one_by_one.internals)
+    for key, value in one_by_one.internals.items():
+        np.testing.assert_array_equal(with_block.internals[key], value, err_msg=key)
+        assert not with_block.internals[key].flags.writeable

@@ -216,3 +216,14 @@ def test_bad_flag_is_reported_with_file_and_key(service_yaml: Path, argv: list[s
     assert service_cli.run(args) == 2
     err = capsys.readouterr().err
     assert "configuration error" in err and str(service_yaml) in err and key in err
+
+
+def test_load_yaml_hands_out_copies_and_reads_an_edited_file_anew(tmp_path):
+    from autopilot.config import load_yaml
+    path = tmp_path / "gains.yaml"
+    path.write_text("kinematic:\n  k_a: 1.0\n")
+    first = load_yaml(path)
+    first["kinematic"]["k_a"] = 99.0  # the caller's own copy
+    assert load_yaml(path) == {"kinematic": {"k_a": 1.0}}
+    path.write_text("kinematic:\n  k_a: 2.0\n")
+    assert load_yaml(path) == {"kinematic": {"k_a": 2.0}}

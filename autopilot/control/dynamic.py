@@ -249,9 +249,14 @@ class SlidingModeBase:
 
     def _commit(self, shape: tuple[int, ...], kernel_block: Array, n: int, elapsed: float) -> None:
         """Keep the state the kernel wrote into ``kernel_block`` of ``n`` vehicles (rows never
-        handed out)."""
+        handed out) for the batch shape ``shape``, ``elapsed`` s after engage."""
         self._shape = shape
-        self._state = kernel_block[lk.DYN_STATE * n:(lk.DYN_STATE + lk.N_DYN_STATE) * n]
+        self._commit_state(kernel_block[lk.DYN_STATE * n:(lk.DYN_STATE + lk.N_DYN_STATE) * n], elapsed)
+
+    def _commit_state(self, state: Array, elapsed: float) -> None:
+        """Keep ``state``, the rows DYN_STATE of a step's kernel block, as the law's state
+        ``elapsed`` s after engage (the batch shape unchanged)."""
+        self._state = state
         self._elapsed = elapsed
         self._accel_memory = self._accel_source == "filtered"
 

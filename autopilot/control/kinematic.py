@@ -153,10 +153,16 @@ class Backstepping:
 
     def _commit(self, shape: tuple[int, ...], kernel_block: Array, n: int) -> None:
         """Keep the state the kernel wrote into ``kernel_block`` of ``n`` vehicles (rows never
-        handed out)."""
+        handed out) for the batch shape ``shape``."""
         self._shape = shape
-        self._state = kernel_block[lk.KIN_STATE * n:(lk.KIN_STATE + lk.N_KIN_STATE) * n]
-        self._has_filter = self._has_filter or self._vc_dot_source == "filtered"
+        self._commit_state(kernel_block[lk.KIN_STATE * n:(lk.KIN_STATE + lk.N_KIN_STATE) * n])
+
+    def _commit_state(self, state: Array) -> None:
+        """Keep ``state``, the rows KIN_STATE of a step's kernel block, as the law's state (the
+        batch shape unchanged)."""
+        self._state = state
+        if not self._has_filter and self._vc_dot_source == "filtered":
+            self._has_filter = True
 
     # -- the law -----------------------------------------------------------------------------
     def step(self, estimate: Estimate, reference: Reference, dt: float) -> KinematicOutput:

@@ -52,6 +52,17 @@ from autopilot.state import Command, Estimate, NonFiniteInputError, Reference
 
 Array = NDArray[np.float64]
 
+_F64 = np.dtype(np.float64)
+
+
+def _all_finite(value: object) -> bool:
+    """Every value of the array ``value`` is finite (a few values: on floats, a cheaper test
+    than numpy's reduction, with the same answer)."""
+    if type(value) is np.ndarray and value.dtype is _F64 and value.size <= 48:
+        return all(map(math.isfinite, value.ravel().tolist()))
+    return bool(np.isfinite(value).all())  # type: ignore[call-overload]
+
+
 class Controller(Protocol):
     """The hybrid law's interface (``autopilot.control.HybridController``)."""
 
@@ -172,6 +183,21 @@ class StepResult:
     command_error: str | None = None
     depth: DepthEstimate | None = None
     """The depth estimate of the cycle (z, w NED down) when the core has a heave channel."""
+
+    @classmethod
+    def _of(cls, t: float, dt: float, mode: Mode, transition: ModeTransition | None,
+            failsafe: Transition | None, causes: frozenset[FailsafeCause], estimate: Estimate | None,
+            reference: Reference | None, command: Command | None, setpoint: Setpoint,
+            estimate_error: str | None, command_error: str | None,
+            depth: DepthEstimate | None) -> StepResult:
+        """A result built without the frozen ``__init__``'s per-field ``object.__setattr__`` (the
+        cycle's constructor; the fields as given)."""
+        result = object.__new__(cls)
+        result.__dict__.update(t=t, dt=dt, mode=mode, transition=transition, failsafe=failsafe,
+                               causes=causes, estimate=estimate, reference=reference,
+                               command=command, setpoint=setpoint, estimate_error=estimate_error,
+                               command_error=command_error, depth=depth)
+        return result
 
     @property
     def engaged(self) -> bool:
@@ -444,10 +470,18 @@ class Autopilot:
         The common cycle (engaged, every input as it was, no cause) takes the short path
         through the watchdog and the mode machine: the same decisions, without building their
         inputs (``ModeMachine.decide`` gives ``ENGAGED`` again, so there is no transition)."""
-        est, estimate_error = self._estimate(t)
-        depth = self._depth(t) if self.heave is not None else None
-        if self.heave is not None and depth is None:
-            est = None  # the heave channel cannot fly without a depth estimate
+        estimator = self.estimator
+        if estimator is None:
+            est: Estimate | None = self._observed
+            estimate_error: str | None = None
+        else:
+            est, estimate_error = self._estimate(t)
+        heave_law = self.heave
+        depth = None
+        if heave_law is not None:
+            depth = self._depth(t)
+            if depth is None:
+                est = None  # the heave channel cannot fly without a depth estimate
         last_state: float | None
         if health is None:  # offline: a perfect link at t (Health.ideal)
             local_now, last_state, link_alive, rates_ok = t, t, True, True
@@ -457,8 +491,10 @@ class Autopilot:
         if not link_alive and self._vehicle_seen:
             self._forget_vehicle()
         position = None
-        if est is not None and np.ndim(est.eta) == 1:
-            position = (float(est.eta[0]), float(est.eta[1]))
+        if est is not None:
+            eta = est.eta
+            if (eta.ndim if type(eta) is np.ndarray else np.ndim(eta)) == 1:
+                position = (float(eta[0]), float(eta[1]))
         watchdog = self.watchdog
         failsafe = watchdog.evaluate(
             local_now=local_now, last_state_local=last_state, estimate_valid=est is not None,
@@ -506,9 +542,9 @@ class Autopilot:
             reference = self.mission.reference(t)
             try:
                 command = self.controller.step(est, reference, dt, achieved_tau=self._achieved)
-                if self.heave is not None:
+                if heave_law is not None:
                     command = self._heave_step(command, reference, depth, dt)
-                self._output_finite = bool(np.isfinite(command.tau).all())
+                self._output_finite = _all_finite(command.tau)
             except NonFiniteInputError as exc:
                 command, command_error = None, str(exc)
                 self._output_finite = False
@@ -516,24 +552,25 @@ class Autopilot:
                 setpoint = self.output.command(command)
                 achieved = setpoint.achieved_tau
                 # The ideal actuator's achieved wrench is the command itself, checked above.
-                if achieved is not command.tau and not np.isfinite(achieved).all():
+                if achieved is not command.tau and not _all_finite(achieved):
                     setpoint = neutral
         # The law's anti-windup sees a shortfall only when the actuators saturated; the estimator
         # always gets what they really produce (the message's resolution included).
         if engaged and command is not None and not setpoint.saturated:
-            self._achieved = np.asarray(command.tau, dtype=float)
+            tau = command.tau
+            self._achieved = (tau if type(tau) is np.ndarray and tau.dtype is _F64
+                              else np.asarray(tau, dtype=float))
         else:
             self._achieved = setpoint.achieved_tau if engaged else None
-        estimator = self.estimator
         if estimator is not None and estimator.valid:
             estimator.set_input(setpoint.achieved_tau, t)
-        if self.heave is not None or self.depth_filter is not None:
+        if heave_law is not None or self.depth_filter is not None:
             self._feed_back_heave(mode, command, setpoint, t)
         else:  # what _feed_back_heave leaves without a heave channel
             self._achieved_Z = None
             self._achieved_w = None
-        return StepResult(t, dt, mode, transition, failsafe, causes, est, reference,
-                          command, setpoint, estimate_error, command_error, depth)
+        return StepResult._of(t, dt, mode, transition, failsafe, causes, est, reference,
+                              command, setpoint, estimate_error, command_error, depth)
 
     def _reset_heave(self) -> None:
         if self.heave is not None:

@@ -71,11 +71,15 @@ class Mission:
 
     def reference(self, t: float) -> Reference:
         """The reference at vehicle time t (s): NED pose and its derivatives."""
-        if self._path is None:
+        path = self._path
+        if path is None or self.t_engage is None:
             raise RuntimeError("mission not engaged")
-        tm = self.mission_time(t)
-        if tm >= self.base.duration:
-            end = self._path.sample(self.base.duration)
+        tm = t - self.t_engage
+        if not tm > 0.0:  # mission_time's max(0.0, t - t_engage), a NaN and -0.0 included
+            tm = 0.0
+        duration = self.base.duration
+        if tm >= duration:
+            end = path.sample(duration)
             depth = None if end.depth is None else DepthReference(end.depth.z)
             return Reference(end.eta, np.zeros(3), np.zeros(3), tm, depth)
-        return self._path.sample(tm)
+        return path.sample(tm)

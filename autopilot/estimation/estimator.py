@@ -541,14 +541,19 @@ class StateEstimator:
         try:
             t = float(m.t)
             value = m.value
-            if type(value) is np.ndarray and value.shape == (settings.size,) and value.dtype == np.float64:
+            shape = (settings.size,)
+            if type(value) is np.ndarray and value.dtype is _F64 and value.shape == shape:
                 z = tuple(value.tolist())  # the usual case: a float array of the right size
             else:
                 z = tuple(np.asarray(value, dtype=float).reshape(settings.size).tolist())
-            if m.variance is None:
+            variance = m.variance
+            if variance is None:
                 var: Vector | None = settings.variance
             else:
-                given = tuple(np.asarray(m.variance, dtype=float).reshape(settings.size).tolist())
+                if type(variance) is np.ndarray and variance.dtype is _F64 and variance.shape == shape:
+                    given = tuple(variance.tolist())  # the usual case, as for the value
+                else:
+                    given = tuple(np.asarray(variance, dtype=float).reshape(settings.size).tolist())
                 var = given if math.isfinite(sum(given)) and min(given) > 0 else None
         except (TypeError, ValueError, AttributeError):
             return None
@@ -685,6 +690,9 @@ class StateEstimator:
             log.warning("estimator: pose not finite at t=%s: waiting for new fixes", self._t)
             self._initialised = False
             self._pending = {}
+
+
+_F64 = np.dtype(np.float64)
 
 
 def _make_settings(kind: MeasurementKind, c: EstimatorConfig) -> _KindSettings:

@@ -17,6 +17,9 @@ from numpy.typing import ArrayLike
 
 from autopilot.state import DepthReference, Reference
 
+SampleValues = tuple[float, float, float, float, float, float, float, float, float]
+"""A sample's nine values: x, y, psi (m, m, rad), their rates and their accelerations (NED)."""
+
 
 def _finite(name: str, value: float) -> float:
     value = float(value)
@@ -89,8 +92,12 @@ class StraightLine(ReferencePath):
 
     def sample(self, t: float) -> Reference:
         """NED pose (m, m, rad), velocity (m/s, rad/s) and zero acceleration at t (s)."""
+        return _reference(t, *self.sample_values(t))
+
+    def sample_values(self, t: float) -> SampleValues:
+        """``sample(t)``'s nine values as floats: the NED pose, its velocity and acceleration."""
         (x0, y0), (vn, ve) = self.start, self.velocity_ned
-        return _reference(t, x0 + vn * t, y0 + ve * t, self.heading, vn, ve, 0.0, 0.0, 0.0, 0.0)
+        return x0 + vn * t, y0 + ve * t, self.heading, vn, ve, 0.0, 0.0, 0.0, 0.0
 
 
 class Circle(ReferencePath):
@@ -113,12 +120,16 @@ class Circle(ReferencePath):
 
     def sample(self, t: float) -> Reference:
         """NED pose (m, m, rad), velocity (m/s, rad/s) and acceleration (m/s^2) at t (s)."""
+        return _reference(t, *self.sample_values(t))
+
+    def sample_values(self, t: float) -> SampleValues:
+        """``sample(t)``'s nine values as floats: the NED pose, its velocity and acceleration."""
         (cn, ce), R, w = self.center, self.radius, self.omega
         a = w * t + self.phase
         ca, sa = math.cos(a), math.sin(a)
-        return _reference(t, cn + R * ca, ce + R * sa, self.heading + self.heading_rate * t,
-                          -R * w * sa, R * w * ca, self.heading_rate,
-                          -R * w * w * ca, -R * w * w * sa, 0.0)
+        return (cn + R * ca, ce + R * sa, self.heading + self.heading_rate * t,
+                -R * w * sa, R * w * ca, self.heading_rate,
+                -R * w * w * ca, -R * w * w * sa, 0.0)
 
 
 def paper_straight() -> StraightLine:
