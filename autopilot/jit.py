@@ -17,6 +17,7 @@ that own kernels warm them when their objects are built, never inside a control 
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import logging
 import os
@@ -46,10 +47,10 @@ def _numba_njit() -> Callable[..., Any] | None:
 
 
 def source_digest() -> str:
-    """A digest of the sources that hold kernels (those importing this module) in the
-    ``autopilot`` and ``sim`` packages, and of this module (12 hex digits)."""
+    """A digest of where this package is and of the sources that hold kernels (those importing
+    this module) in the ``autopilot`` and ``sim`` packages, this module included (12 hex digits)."""
     here = Path(__file__).resolve().parent
-    h = hashlib.sha256()
+    h = hashlib.sha256(str(here).encode())  # numba's cache entries are per source path too
     for package in (here, here.parent / "sim"):
         if not package.is_dir():
             continue
@@ -88,14 +89,32 @@ def plain(fn: Callable[..., Any]) -> Callable[..., Any]:
     return inner
 
 
+WARM_MARK = "warmed"
+"""The file ``warm`` leaves in ``cache_folder()`` once every kernel is in the cache."""
+
+
 def warm() -> None:
-    """Compile (or load from the cache) every kernel the service flies: build the default
-    service's core, whose parts warm their kernels when they are built. ``python -m autopilot.jit``
-    runs it; docker/Dockerfile does at build time, so the image starts without compiling."""
+    """Compile (or load from the cache) every kernel the service and the SITL fly: build the
+    default service's core, whose parts warm their kernels when they are built, and import the
+    plant's. ``python -m autopilot.jit`` runs it; docker/Dockerfile does at build time, so the
+    image starts without compiling; ``demo`` does when the cache is cold (``is_warm``)."""
+    import sim.plant  # noqa: F401  (its kernel is warmed at import)
     from autopilot.service.config import load_service_config
     from autopilot.service.wiring import build_autopilot
 
     build_autopilot(load_service_config(overrides={"recording.directory": "", "telemetry.enabled": False}))
+    if ENABLED and not os.environ.get("NUMBA_CACHE_DIR"):
+        # A read-only cache folder: numba fell back to another one, there is nothing to mark.
+        with contextlib.suppress(OSError):
+            (cache_folder() / WARM_MARK).touch()
+
+
+def is_warm() -> bool:
+    """True when nothing needs compiling: the kernels are not compiled at all, or ``warm`` has
+    filled this version's cache (with ``NUMBA_CACHE_DIR`` set, the user's cache is trusted)."""
+    if not ENABLED or os.environ.get("NUMBA_CACHE_DIR"):
+        return True
+    return (cache_folder() / WARM_MARK).exists()
 
 
 if __name__ == "__main__":

@@ -731,8 +731,23 @@ def run(args: argparse.Namespace) -> int:
     main_law = laws[0]
     # (law, path, folder): another law's flights get their own folder (logs, truth) inside --out
     plan = [(law, p, out if law == main_law else out / law.replace("+", "_")) for law in laws for p in paths]
+    _warm_kernels()
     with _offline_worker(args) as worker:
         return _fly_and_report(plan, args, out, laws, paths, worker)
+
+
+def _warm_kernels() -> None:
+    """On a cold kernel cache (the first run after an install or a change of a kernel), compile
+    the kernels once here, before the flights: otherwise every service and SITL process would
+    compile them at once, for tens of seconds, while the demo waits for their endpoints."""
+    from autopilot import jit
+
+    if jit.is_warm():
+        return
+    print("demo: compiling the kernels once (numba; cached for later runs) ...", file=sys.stderr)
+    t0 = time.monotonic()
+    jit.warm()
+    print(f"demo: kernels compiled in {time.monotonic() - t0:.1f} s", file=sys.stderr)
 
 
 def _fly_and_report(plan: list[tuple[str, str, Path]], args: argparse.Namespace, out: Path,
