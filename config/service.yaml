@@ -89,3 +89,4 @@ foxglove:
 
 sitl:
   lockstep: false                 # true only against `sim --lockstep`: vehicle time is driven by our setpoints (run --lockstep)
+  lockstep_timeout: 2.0           # s wall: no step from a lock-stepped SITL for this long = it is dead (timer cycles)

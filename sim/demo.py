@@ -68,7 +68,7 @@ def _sensor_model_names() -> list[str]:
 
 SITL_LOCKSTEP_TIMEOUT_S = 1.0
 """Wall seconds the demo's lock-stepped SITL waits for a setpoint before it free-runs
-(``sim --lockstep-timeout``; 0.2 s by default): long enough for a service that the machine's
+(``sim --lockstep-timeout``, whose default is the same 1 s): long enough for a service that the machine's
 load (the demo's own other flights among it) holds off the CPU, short enough for a dead one."""
 
 

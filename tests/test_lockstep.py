@@ -10,6 +10,10 @@ flights of the same path give the same setpoints, bit for bit.
 from __future__ import annotations
 
 import argparse
+import asyncio
+import contextlib
+import os
+import signal
 import threading
 import time
 from pathlib import Path
@@ -21,8 +25,9 @@ from conftest import Processes, udp_socket
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
-from autopilot.service.scheduler import LockstepClock
+from autopilot.service.scheduler import ControlScheduler, LockstepClock, LoopStats
 from autopilot.service.vehicle_clock import ClockVerdict, VehicleClock
+from autopilot.service.waker import make_waker
 from sim.sitl import cli as sitl_cli
 
 PERIOD = 0.01
@@ -54,6 +59,37 @@ def test_lockstep_clock_believes_the_stepping_it_drives() -> None:
     assert clock.observe(local + 1.0, 20.01 + 1.0) is ClockVerdict.ACCEPTED
     assert clock.observe(local + 1.1, 21.01 + 1.0) is ClockVerdict.FUTURE
     assert clock.rate > 1.0
+
+
+def test_a_lockstep_time_out_is_not_declared_while_the_step_waits_in_the_socket() -> None:
+    """A service descheduled past its time-out finds the vehicle's step waiting in the socket:
+    the cycle is the step's (state-triggered), not a timer cycle from the state before it."""
+    sched = ControlScheduler(LockstepClock(PERIOD), PERIOD, LoopStats(), lockstep=True,
+                             lockstep_timeout=0.01)
+    delivered: list[bool] = []
+
+    def pending() -> bool:   # the step's datagram waits until the event loop reads it
+        if not delivered:
+            asyncio.get_running_loop().call_soon(deliver)
+        return not delivered
+
+    def deliver() -> None:
+        if not delivered:
+            delivered.append(True)
+            sched.state("SYSTEM_TIME", 0.02, time.monotonic())
+
+    async def main() -> tuple[float, float, bool]:
+        sched._waker = make_waker(asyncio.get_running_loop())
+        try:
+            # not right after a step (no spin): the wait times out with the datagram unread
+            return await sched._lockstep_wait(0.02, False)
+        finally:
+            sched.close()
+
+    sched.inbound_pending = pending
+    t, _, triggered = asyncio.run(main())
+    assert delivered and triggered and t == 0.02
+    assert sched.stats.overruns == 0
 
 
 # ------------------------------------------------------------------------------ the SITL
@@ -129,6 +165,29 @@ def test_lockstep_sitl_steps_one_period_per_setpoint_then_free_runs() -> None:
         server.close()
 
 
+def test_the_wall_clock_heartbeat_repeats_the_last_status() -> None:
+    """The lock-stepped SITL's extra heartbeat (none for a wall second) is a sign of life with
+    the status of the last one: an arming shows first in the 1 Hz heartbeat of simulated time,
+    wherever the machine's pace puts the wall-clock one."""
+    server = _server()
+    try:
+        v = server.vehicle
+        rx = mavlink2.MAVLink(None)
+        first = rx.parse_buffer(b"".join(v.message_now(mavlink2.MAVLINK_MSG_ID_HEARTBEAT)))
+        assert first and not first[0].base_mode & mavlink2.MAV_MODE_FLAG_SAFETY_ARMED
+        v.armed = True
+        again = rx.parse_buffer(b"".join(v.repeat_heartbeat()))
+        assert again and again[0].get_type() == "HEARTBEAT"
+        assert (again[0].base_mode, again[0].custom_mode, again[0].system_status) == \
+            (first[0].base_mode, first[0].custom_mode, first[0].system_status)
+        assert again[0].get_seq() != first[0].get_seq()   # a new packet
+        news = rx.parse_buffer(b"".join(v.message_now(mavlink2.MAVLINK_MSG_ID_HEARTBEAT)))
+        assert news and news[0].base_mode & mavlink2.MAV_MODE_FLAG_SAFETY_ARMED
+        assert v.heartbeats_sent == 2
+    finally:
+        server.close()
+
+
 def test_lockstep_period_must_be_whole_physics_steps() -> None:
     with pytest.raises(ValueError, match="whole number of physics"):
         _server("--lockstep-period", "0.0125")
@@ -162,6 +221,27 @@ def _fly(procs: Processes, tmp: Path, seconds: float) -> tuple[Any, Any, Path]:
     return sitl, service, record
 
 
+def _assert_same_flights(runs: list[tuple[Any, Any, Path]], seconds: float) -> None:
+    """The cycles of the flights proper (vehicle time up to the SITL's end at ``seconds``: after
+    it the service waits for its time-out, then cycles on the wall clock), their wrench and pose,
+    and every MANUAL_CONTROL sent by then are equal, bit for bit."""
+    a, b = (_cycles(r) for _, _, r in runs)
+    engaged = [np.flatnonzero(c["engaged"] > 0.5) for c in (a, b)]
+    assert engaged[0].size > 500 and engaged[1].size > 500
+    assert a["t"][engaged[0][0]] == b["t"][engaged[1][0]], "engaged at different vehicle times"
+    assert np.array_equal(a["t"][:engaged[0][0]], b["t"][:engaged[1][0]]), "different start-ups"
+    n = int(min(np.count_nonzero(a["t"] <= seconds + 1e-6), np.count_nonzero(b["t"] <= seconds + 1e-6)))
+    assert n > 100 * seconds - 5, (n, a["t"][-3:], b["t"][-3:])
+    for col in ("t", "tau_x", "tau_y", "tau_n", "x", "y", "psi", "engaged", "failsafe"):
+        assert np.array_equal(a[col][:n], b[col][:n]), f"{col} differs at cycle " \
+            f"{int(np.argmax(a[col][:n] != b[col][:n]))}"
+    gaps = np.diff(a["t"][1:n])   # after the first (unsynced) cycle at t = 0
+    assert np.all(np.abs(gaps - PERIOD) < 1e-6), "lockstep cycles skipped a period"
+    sa, sb = (_sent_setpoints(r) for _, _, r in runs)
+    m = n - 1   # one per cycle (the last one's races the SITL's end)
+    assert len(sa) >= m and len(sb) >= m and sa[:m] == sb[:m], "the MANUAL_CONTROL traces differ"
+
+
 @pytest.mark.integration
 @pytest.mark.slow
 def test_two_lockstep_flights_give_identical_setpoints(tmp_path: Path) -> None:
@@ -176,20 +256,55 @@ def test_two_lockstep_flights_give_identical_setpoints(tmp_path: Path) -> None:
             sitl.proc.wait(120.0)
             assert service.alive(), service.text()[-2000:]
             assert service.stop() == 0
-    a, b = (_cycles(r) for _, _, r in runs)
-    engaged = [np.flatnonzero(c["engaged"] > 0.5) for c in (a, b)]
-    assert engaged[0].size > 500 and engaged[1].size > 500
-    assert a["t"][engaged[0][0]] == b["t"][engaged[1][0]], "engaged at different vehicle times"
-    assert np.array_equal(a["t"][:engaged[0][0]], b["t"][:engaged[1][0]]), "different start-ups"
-    n = min(len(a), len(b)) - 5   # the last cycles race the SITL's own end
-    for col in ("t", "tau_x", "tau_y", "tau_n", "x", "y", "psi"):
-        assert np.array_equal(a[col][:n], b[col][:n]), f"{col} differs at cycle " \
-            f"{int(np.argmax(a[col][:n] != b[col][:n]))}"
-    gaps = np.diff(a["t"][1:n])   # after the first (unsynced) cycle at t = 0
-    assert np.all(np.abs(gaps - PERIOD) < 1e-6), "lockstep cycles skipped a period"
-    sa, sb = (_sent_setpoints(r) for _, _, r in runs)
-    m = min(len(sa), len(sb)) - 10
-    assert m > 500 and sa[:m] == sb[:m], "the MANUAL_CONTROL traces differ"
+    _assert_same_flights(runs, 8.0)
+
+
+def _stall(pids: list[int], done: threading.Event, pause: float = 0.3, between: float = 0.3) -> None:
+    """Until ``done``: stop each process in turn (SIGSTOP) for ``pause`` s of wall time, then let it
+    go on (SIGCONT) for ``between`` s: a machine so loaded that one process or the other gets no
+    CPU for a while, each stall longer than the time-outs lockstep once had (0.1 and 0.2 s)."""
+    k = 0
+    while not done.wait(between):
+        pid = pids[k % len(pids)]
+        k += 1
+        try:
+            os.kill(pid, signal.SIGSTOP)
+        except ProcessLookupError:
+            continue
+        try:
+            done.wait(pause)
+        finally:
+            with contextlib.suppress(ProcessLookupError):
+                os.kill(pid, signal.SIGCONT)
+
+
+@pytest.mark.integration
+@pytest.mark.slow
+def test_stalled_processes_do_not_change_a_lockstep_flight(tmp_path: Path) -> None:
+    """Flight b's SITL and service are stopped in turn for 0.3 s of wall time every 0.6 s, from
+    start-up to the end (before and after the first step, while either waits for the other);
+    flight a flies undisturbed beside it. Both depend on vehicle time only: the same start-up,
+    cycles, wrench and MANUAL_CONTROL, bit for bit, and no lockstep time-out on either side."""
+    runs = []
+    done = threading.Event()
+    with Processes(tmp_path) as procs:
+        for name in ("a", "b"):
+            (tmp_path / name).mkdir()
+            runs.append(_fly(procs, tmp_path / name, 6.0))
+        sitl_b, service_b, _ = runs[1]
+        staller = threading.Thread(target=_stall, args=([sitl_b.pid, service_b.pid], done), daemon=True)
+        staller.start()
+        try:
+            for sitl, _, _ in runs:
+                sitl.proc.wait(180.0)
+        finally:
+            done.set()
+            staller.join(5.0)
+        for sitl, service, _ in runs:
+            assert service.alive(), service.text()[-2000:]
+            assert service.stop() == 0
+            assert ", 0 free-run" in sitl.text(), sitl.text()[-1000:]
+    _assert_same_flights(runs, 6.0)
 
 
 def _sim_flags(*flags: str) -> list[str]:

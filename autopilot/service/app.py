@@ -15,6 +15,13 @@ Per cycle the service measures the state's age and the heartbeat's on its local 
 them to the core (:class:`autopilot.core.autopilot.Health`), sends the core's setpoint, and
 reports what the core decided. On stop: the core is stopped (neutral thrust), disarm if
 configured, logs flushed.
+
+Lock-stepped (``sitl.lockstep``, against ``sim --lockstep``) the core sees vehicle time only, so
+that two flights are bit for bit the same whatever the machine's load: the state's age is
+measured on vehicle time (the cycle's ``t`` minus the newest accepted state's stamp), and the
+session's link and stream checks and our HEARTBEAT run from the cycles, every 0.1 s and 1 s of
+vehicle time, before the cycle's setpoint (the event-loop tasks do them on the wall clock only
+until the first stamp). The heartbeat's age alone stays on the local clock (3 s).
 """
 
 from __future__ import annotations
@@ -42,7 +49,12 @@ from autopilot.service.config import ServiceConfig
 from autopilot.service.cycle_log import CycleLog
 from autopilot.service.gcs import GcsLink, build_gcs_link
 from autopilot.service.reporting import CYCLE_COLUMNS, Reporter
-from autopilot.service.scheduler import ControlScheduler, LockstepClock, LoopStats, socket_pending
+from autopilot.service.scheduler import (
+    ControlScheduler,
+    LockstepClock,
+    LoopStats,
+    socket_pending,
+)
 from autopilot.service.session import CLOCK_MESSAGES, VehicleSession
 from autopilot.service.streams import CHECK_PERIOD_S
 from autopilot.service.vehicle_clock import VehicleClock
@@ -72,11 +84,20 @@ class CompanionService:
         self.session = VehicleSession(config, self.core, self.clock)
         self.reporter = Reporter(config, self.session.statustext, on_command=self._command_threadsafe,
                                  on_bad_command=self._bad_command_threadsafe)
+        # sitl.lockstep_timeout (s, wall): the lockstep fallback, for a dead SITL (scheduler.py)
+        lockstep_timeout = config.lockstep_timeout
         self.scheduler = ControlScheduler(self.clock, self.period, self.stats, lockstep=config.lockstep,
-                                          state_trigger=config.state_trigger)
+                                          state_trigger=config.state_trigger,
+                                          lockstep_timeout=lockstep_timeout)
         self.session.on_state = self.scheduler.state  # state-triggered cycles
+        self._state_stamp: float | None = None   # lockstep: vehicle s of the newest state accepted
+        self._state_seen: float | None = None    # lockstep: session.last_state when last looked
+        self._reboots_seen = 0
+        self._next_supervise = -math.inf          # lockstep: vehicle s of the next supervise()
+        self._next_heartbeat = -math.inf          # lockstep: vehicle s of our next HEARTBEAT
         if config.lockstep:  # the first setpoint steps the SITL: configure it first
             self.scheduler.ready = lambda: self.session.link_up
+            self.session.on_state = self._lockstep_state
         self._loop: asyncio.AbstractEventLoop | None = None
         self._stop = asyncio.Event()
         self.last_result: StepResult | None = None
@@ -141,6 +162,32 @@ class CompanionService:
     def _vehicle_time(self, now: float) -> float:
         return self.clock.vehicle_time(now) if self.clock.synced else 0.0
 
+    # -- lockstep: the core sees vehicle time only ---------------------------------------------
+
+    def _lockstep_state(self, mtype: str, stamp: float, local: float) -> None:
+        """Lockstep: a clock-stamped message (``stamp``, vehicle s) has been handled. When a
+        measurement was accepted since the last one (the session's ``last_state`` moved), the
+        newest state is as fresh as this stamp; then the scheduler's trigger."""
+        last = self.session.last_state
+        if last is not None and last != self._state_seen:
+            self._state_seen = last
+            self._state_stamp = stamp
+        self.scheduler.state(mtype, stamp, local)
+
+    def _lockstep_health(self, t: float, local_now: float) -> Health:
+        """Lockstep: the link's health on vehicle time, so that a machine's load (a process
+        descheduled between a state and the cycle) cannot trip the watchdog in one flight and
+        not in the other: the state's age is ``t`` (the cycle's vehicle time, s) minus the stamp
+        of the newest state accepted. A dead SITL still trips it: the fallback cycles advance
+        ``t`` a period each. The heartbeat's age stays on the local clock (``link_timeout``, 3 s:
+        the SITL sends one at least every wall second)."""
+        if self.clock.reboots != self._reboots_seen:   # a new timeline: the old stamps say nothing
+            self._reboots_seen = self.clock.reboots
+            self._state_stamp = None
+        session = self.session
+        return Health(t, self._state_stamp, session.link_alive(local_now),
+                      rates_ok=session.rates_ok(local_now))
+
     # -- operator commands -------------------------------------------------------------------
 
     def _command_threadsafe(self, command: str) -> None:
@@ -186,8 +233,22 @@ class CompanionService:
         (the nominal period unless deadlines were skipped)."""
         c0 = time.perf_counter()
         session = self.session
-        health = Health(local_now, session.last_state, session.link_alive(local_now),
-                        rates_ok=session.rates_ok(local_now))
+        if self.config.lockstep:
+            if t >= self._next_supervise or t < self._next_supervise - 2 * CHECK_PERIOD_S:
+                # the link and stream checks on vehicle time (their stream re-requests move a
+                # stream's phase): every CHECK_PERIOD_S of it, before the cycle
+                self._next_supervise = (math.floor(t / CHECK_PERIOD_S + 1e-6) + 1) * CHECK_PERIOD_S
+                session.supervise(local_now)
+            if t >= self._next_heartbeat or t < self._next_heartbeat - 2.0:
+                # our 1 Hz HEARTBEAT on vehicle time, before this cycle's setpoint: the SITL's
+                # GCS failsafe counts it on its clock (a wall second would be 0.1..10 of its s)
+                self._next_heartbeat = math.floor(t + 1e-6) + 1.0
+                if self.gcs is None or not self.gcs.quiet:
+                    session.heartbeat()
+            health = self._lockstep_health(t, local_now)
+        else:
+            health = Health(local_now, session.last_state, session.link_alive(local_now),
+                            rates_ok=session.rates_ok(local_now))
         if self.gcs is not None:
             self.gcs.supervise(local_now)
         result = self.core.step(t, dt or self.period, health)
@@ -259,17 +320,22 @@ class CompanionService:
     # -- tasks -------------------------------------------------------------------------------
 
     async def _heartbeat_task(self) -> None:
+        lockstep = self.config.lockstep
         while not self._stop.is_set():
-            if self.gcs is None or not self.gcs.quiet:  # a quiet service lets ArduSub see a lost GCS
+            if lockstep and self.clock.synced:
+                pass   # lockstep: the cycles send it, on vehicle time (_cycle)
+            elif self.gcs is None or not self.gcs.quiet:  # a quiet service lets ArduSub see a lost GCS
                 self.session.heartbeat()
             await self._sleep(1.0)
 
     async def _supervisor_task(self) -> None:
         """Link bookkeeping and stream checks every ``CHECK_PERIOD_S`` (the session), status at 1 Hz."""
         last_status = -math.inf
+        lockstep = self.config.lockstep
         while not self._stop.is_set():
             now = time.monotonic()
-            self.session.supervise(now)
+            if not (lockstep and self.clock.synced):   # lockstep: the cycles supervise (_cycle)
+                self.session.supervise(now)
             if now - last_status >= 1.0:
                 last_status = now
                 self.security.tick(self.session.vehicle is not None)

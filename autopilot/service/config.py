@@ -38,6 +38,7 @@ from autopilot.estimation import EstimatorConfig, load_estimator_config
 from autopilot.guidance import ReferencePath, depth_profile_of, load_path
 from autopilot.link.transport import LinkSettings
 from autopilot.service.gcs import GCS_TIMEOUT_DEFAULT, LOSS_ACTIONS, GcsSettings, parse_host_port
+from autopilot.service.scheduler import LOCKSTEP_TIMEOUT_S
 from autopilot.service.streams import DEFAULT_MIN_RATES
 from autopilot.telemetry.publisher import TelemetrySettings
 from autopilot.vehicle import VehicleModel, load_vehicle
@@ -149,6 +150,11 @@ class ServiceConfig:
     """``sitl.lockstep``: the vehicle is a lock-stepped SITL (``sim --lockstep``) whose time is
     driven by our setpoints: cycles are triggered by its steps, its stamps are checked against the
     expected stepping (``autopilot.service.scheduler.LockstepClock``). Never for a real vehicle."""
+    lockstep_timeout: float = LOCKSTEP_TIMEOUT_S
+    """``sitl.lockstep_timeout`` (s of wall time): in lockstep, no step from the SITL for this long
+    means it is dead, and the loop falls back to timer cycles (neutral setpoints, the watchdog).
+    Longer than the SITL's own time-out (``sim --lockstep-timeout``, 1 s), so a merely starved
+    pair never leaves lockstep."""
     depth: DepthConfig = field(default_factory=DepthConfig)
     """``control.depth`` and its settings (:class:`DepthConfig`)."""
 
@@ -346,6 +352,7 @@ def service_config_from_mapping(data: Mapping[str, Any], source: str) -> Service
     fox.done()
     sim = root.take_section("sitl")
     lockstep = sim.take_bool("lockstep", False)
+    lockstep_timeout = sim.take_float("lockstep_timeout", LOCKSTEP_TIMEOUT_S, positive=True)
     sim.done()
     root.done()
     return ServiceConfig(
@@ -356,7 +363,7 @@ def service_config_from_mapping(data: Mapping[str, Any], source: str) -> Service
         geofence=Geofence(enabled, x0, x1, y0, y1), telemetry=telemetry,
         recording_dir=recording_dir, record_tlog=record_tlog, record_cycles=record_cycles,
         vehicle_model=model, path=path, gcs=gcs, min_rates=min_rates, depth=depth,
-        record_mcap=record_mcap, foxglove=foxglove, lockstep=lockstep,
+        record_mcap=record_mcap, foxglove=foxglove, lockstep=lockstep, lockstep_timeout=lockstep_timeout,
         state_trigger=state_trigger, realtime_priority=realtime_priority,
     )
 

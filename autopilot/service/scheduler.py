@@ -37,6 +37,15 @@ then one period per cycle while the vehicle stays silent). A stamp more than a p
 ``t_k`` (the SITL free-ran after its own time-out) skips the deadlines in between as overruns.
 :class:`LockstepClock` checks the stamps against the expected stepping (a period per setpoint
 sent) instead of the wall clock.
+
+A lock-stepped flight depends on vehicle time only, whatever the machine's load: nothing but
+the vehicle's step runs a cycle, and a cycle's setpoint steps the vehicle. The time-out is for a
+dead vehicle only: a cycle it ran would be computed from the state before the step and step the
+SITL once more, so it is long (``LOCKSTEP_TIMEOUT_S``, 2 s, longer than the SITL's own 1 s,
+after which it free-runs and its stamps trigger the cycles again), it is declared only once
+nothing waits in the socket (a step that came while this process was descheduled is the one
+cycled on), and before the first stamp the setpoint that starts the SITL is sent again only
+after it (a second one would step a slow SITL twice before the flight begins).
 """
 
 from __future__ import annotations
@@ -76,9 +85,12 @@ STATE_WAIT_FRACTION = 0.5
 EARLY_FRACTION = 0.5
 """A state sample may wake a cycle at most this share of a period before its deadline."""
 
-LOCKSTEP_TIMEOUT_S = 0.1
-"""Lockstep: wall-clock time-out (s) waiting for the vehicle's step before a timer cycle (below
-the SITL's own 0.2 s, after which it free-runs)."""
+LOCKSTEP_TIMEOUT_S = 2.0
+"""Lockstep: wall-clock time-out (s) waiting for the vehicle's step before a timer cycle (a dead
+or restarted SITL: module doc). Longer than the SITL's own time-out (``sim --lockstep-timeout``,
+1 s), after which a SITL whose companion stalled free-runs and its stamps run the cycles; any
+shorter, a SITL merely starved of CPU on a loaded machine would get a cycle computed from the
+state before its step, and one step too many."""
 
 LOCKSTEP_FREE_RUN_RATE = 1.5
 """Lockstep: the vehicle may also advance this many vehicle s per local s on its own (the SITL
@@ -365,6 +377,19 @@ class ControlScheduler:
                 return
             await asyncio.sleep(0)
 
+    async def _read_pending(self) -> bool:
+        """Lockstep, at a time-out: let the event loop read what waits in the socket (this process
+        may have been descheduled past the time-out while the vehicle's step came in). True when
+        something was waiting (so the time-out is not declared yet)."""
+        pending = self.inbound_pending
+        if pending is None or not pending():
+            return False
+        for _ in range(MAX_DRAIN_YIELDS):
+            await asyncio.sleep(0)
+            if not pending():
+                break
+        return True
+
     def _skip_missed(self, t_next: float, now: float) -> float:
         """``t_next`` moved past the deadlines already gone by at local ``now`` (counted as
         overruns)."""
@@ -414,7 +439,8 @@ class ControlScheduler:
                         continue   # synced meanwhile: the next cycle is on the vehicle's steps
                     # one setpoint steps the SITL once: wait for its first stamp rather than step
                     # it again (a second step would depend on the machine's pace)
-                    if time.monotonic() - unsynced_sent < self.lockstep_timeout:
+                    if (time.monotonic() - unsynced_sent < self.lockstep_timeout
+                            or await self._read_pending()):
                         continue
                     unsynced_sent = time.monotonic()
                 if not stopped():
@@ -498,6 +524,9 @@ class ControlScheduler:
             await asyncio.sleep(0)
         else:
             await self._wait(t_next, fallback)
+            while not self._crossed(t_next) and not self._stopped() and await self._read_pending():
+                if time.monotonic() < fallback:   # woken early (stop, another stamp): wait on
+                    await self._wait(t_next, fallback)
         now = time.monotonic()
         if not self._crossed(t_next):
             return t_next, max(0.0, now - fallback), False

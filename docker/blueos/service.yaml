@@ -98,3 +98,4 @@ foxglove:
 
 sitl:
   lockstep: false                 # a real vehicle: never true (only against `sim --lockstep`)
+  lockstep_timeout: 2.0           # s wall; only with lockstep

@@ -3,25 +3,22 @@
     uuv-autopilot sim --listen 127.0.0.1:14550 [--vehicle bluerov2] [--speed 1] [--out HOST:PORT]
                       [--truth truth.csv|truth.npz] [--signing-key HEX] [--seed N]
                       [--current VN,VE] [--current-variation M/S] [--noise paper|bluerov2|bluerov2_dvl] [-v]
-                      [--lockstep [--lockstep-period 0.01] [--lockstep-timeout 0.2]]
                       [--plant 6dof|3dof] [--depth M] [--water-density KG/M3]
-                      [--lockstep [--lockstep-period 0.01] [--lockstep-timeout 0.2]]
+                      [--lockstep [--lockstep-period 0.01] [--lockstep-timeout 1]]
 
 The first line on stdout names the bound address (``--listen 127.0.0.1:0`` picks a free port):
 ``SITL <vehicle> listening on udp 127.0.0.1:PORT``. SIGINT/SIGTERM stop it cleanly (truth log
 closed, exit status 0). ``-v`` prints one status line per second on stderr.
-
-``--lockstep``: one control period of physics per setpoint received, free-running at real time
-after ``--lockstep-timeout`` s without one (``sim.sitl.server``); fly the service with
-``run --lockstep`` (``sitl.lockstep``) and ``control.rate`` = 1 / ``--lockstep-period``.
 
 ``--plant 6dof`` (the default) flies the vehicle's 6-DOF model (``sim.plant6dof``: depth, roll and
 pitch, buoyancy, ArduSub's STABILIZE / ALT_HOLD / SURFACE in ``sim.sitl.flight_modes``), starting
 at ``--depth``; ``--plant 3dof`` the horizontal-plane model at the held ``--depth`` (``sim.plant``).
 
 ``--lockstep``: one control period of physics per setpoint received, free-running at real time
-after ``--lockstep-timeout`` s without one (``sim.sitl.server``); fly the service with
-``run --lockstep`` (``sitl.lockstep``) and ``control.rate`` = 1 / ``--lockstep-period``.
+after ``--lockstep-timeout`` s of wall time without one (``sim.sitl.server``; 1 s by default, so
+that a companion merely starved of CPU is waited for and the flight stays deterministic); fly
+the service with ``run --lockstep`` (``sitl.lockstep``) and ``control.rate`` =
+1 / ``--lockstep-period``.
 """
 
 from __future__ import annotations
@@ -49,7 +46,7 @@ from sim.plant import (
 )
 from sim.plant6dof import Plant6DOF, plant6_for_vehicle
 from sim.sitl import build_mixer, frame_config_of
-from sim.sitl.server import ScriptedPilot, SitlServer, load_script, parse_address
+from sim.sitl.server import LOCKSTEP_TIMEOUT, ScriptedPilot, SitlServer, load_script, parse_address
 from sim.sitl.truth import TruthRecorder, ZenohTruth
 from sim.sitl.vehicle import SitlConfig, SitlVehicle
 
@@ -118,8 +115,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--lockstep-period", type=float, default=0.01, metavar="S",
                         help="lockstep: simulated s per setpoint, the service's 1/control.rate "
                              "(a whole number of physics steps; default %(default)s)")
-    parser.add_argument("--lockstep-timeout", type=float, default=0.2, metavar="S",
-                        help="lockstep: wall s without a setpoint before free-running (default %(default)s)")
+    parser.add_argument("--lockstep-timeout", type=float, default=LOCKSTEP_TIMEOUT, metavar="S",
+                        help="lockstep: wall s without a setpoint before free-running (a dead "
+                             "companion; default %(default)s)")
     parser.add_argument("-v", "--verbose", action="store_true", help="one status line per second")
 
 

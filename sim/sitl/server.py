@@ -22,13 +22,19 @@ SET_POSITION_TARGET_LOCAL_NED: ``SitlVehicle.setpoints_received``; the scripted 
 count), and the state for the new time goes out at once, ended by a SYSTEM_TIME stamped with it
 (the end-of-step mark the service's lockstep cycles wait for). Datagrams are read one at a time
 up to the next setpoint, so each setpoint is flown for exactly its own period. Without a
-setpoint for ``lockstep_timeout`` s of wall time (0.2 s) the vehicle free-runs at real time, a
-period per period, until one arrives: a dead or stalled companion still meets the override
-expiry and the failsafes on a clock that moves. Before its first setpoint the vehicle waits at
-t = 0 (answering each new peer with a HEARTBEAT), so that the companion's stream requests,
-arming and mode all land at t = 0 and a flight is reproducible from boot. A lock-stepped
-vehicle also sends a HEARTBEAT every wall second (slower than real time, its 1 Hz of simulated
-time would be rarer than the companion's link time-out). Flights are then deterministic and as
+setpoint for ``lockstep_timeout`` s of wall time (1 s) the vehicle free-runs at real time, a
+period per period, until one arrives: a dead companion still meets the override expiry (3 s of
+simulated time) and the failsafes on a clock that moves. The time-out is the one place where the
+wall clock enters a lock-stepped flight, so it is long: a companion merely starved of CPU on a
+loaded machine (tens of ms, a few hundred at worst) is waited for, and the socket is read once
+more before the time-out is declared (a setpoint that came while this process was descheduled
+is the one stepped on). Before its first setpoint the vehicle waits at t = 0 (answering each new
+peer with a HEARTBEAT), so that the companion's stream requests, arming and mode all land at
+t = 0 and a flight is reproducible from boot. Slower than real time, the 1 Hz HEARTBEAT of
+simulated time would be rarer than a peer's link time-out on its own clock: a lock-stepped
+vehicle then also sends one when none went out for a wall second, repeating the status of the
+last one (``SitlVehicle.repeat_heartbeat``), so that where the machine's pace puts it in the
+simulated time changes nothing the companion learns. Flights are then deterministic and as
 fast as the two processes allow; ``--speed`` does not apply.
 
 ``ScriptedPilot``: inputs on the simulated clock (arm, MANUAL_CONTROL, RC overrides), fed to the
@@ -64,9 +70,9 @@ MAX_PEERS = 8
 MAX_DATAGRAMS_PER_WAIT = 2000
 MAX_DATAGRAM = 1200       # bytes: the packets of one step or reply go out together, up to this
 MAX_LAG = 0.25            # s wall behind schedule before re-basing the pace
-LOCKSTEP_TIMEOUT = 0.2    # s wall without a setpoint before a lock-stepped vehicle free-runs
+LOCKSTEP_TIMEOUT = 1.0    # s wall without a setpoint before a lock-stepped vehicle free-runs
 LOCKSTEP_POLL = 0.05      # s wall: a lock-stepped wait checks should_stop this often
-LOCKSTEP_HEARTBEAT_WALL = 1.0  # s wall: a lock-stepped vehicle also heartbeats this often
+LOCKSTEP_HEARTBEAT_WALL = 1.0  # s wall: a lock-stepped vehicle heartbeats at least this often
 LOCKSTEP_SPIN = 0.002     # s wall: a lock-stepped vehicle polls this long for the next setpoint
 GCS_COMPONENT = 190       # MAV_COMP_ID_MISSIONPLANNER, the scripted pilot's component
 
@@ -212,6 +218,7 @@ class SitlServer:
         """Lockstep: periods free-run because no setpoint came in time."""
         self._consumed = 0
         self._heartbeat_wall = -math.inf
+        self._heartbeats_seen = 0
         self.vehicle = vehicle
         self.speed = speed
         self.dt = 1.0 / rate
@@ -346,11 +353,16 @@ class SitlServer:
             if self.truth is not None:
                 truth.append((v.state, v.pwm, v.plant.current.at(v.t)))
         now = time.monotonic()
-        if now - self._heartbeat_wall >= LOCKSTEP_HEARTBEAT_WALL:
-            # slower than real time (a heavy physics rate, a loaded machine) the 1 Hz of simulated
-            # time is rarer than the companion's link time-out on its own clock: say so each wall second
+        if v.heartbeats_sent != self._heartbeats_seen:
+            self._heartbeats_seen = v.heartbeats_sent
             self._heartbeat_wall = now
-            packets += v.message_now(mavlink.MAVLINK_MSG_ID_HEARTBEAT)
+        elif now - self._heartbeat_wall >= LOCKSTEP_HEARTBEAT_WALL:
+            # slower than real time (a heavy physics rate, a loaded machine) the 1 Hz of simulated
+            # time is rarer than a peer's link time-out on its own clock: a sign of life each wall
+            # second, with the last heartbeat's status (news only ever come on simulated time)
+            self._heartbeat_wall = now
+            packets += v.repeat_heartbeat()
+            self._heartbeats_seen = v.heartbeats_sent
         packets += v.message_now(mavlink.MAVLINK_MSG_ID_SYSTEM_TIME)
         self._send(packets)
         if self.truth is not None:  # after the send: the companion computes meanwhile
@@ -388,6 +400,10 @@ class SitlServer:
                 readable, _, _ = select.select([self.sock], [], [], min(wait, LOCKSTEP_POLL))
                 if readable:
                     got = self._drain(until_setpoint=True)
+            if not got and not should_stop():
+                # descheduled past the deadline, a setpoint may have come meanwhile: it is the
+                # one to step on (only a companion silent for the whole time-out is timed out)
+                got = self._drain(until_setpoint=True)
             if got:
                 self._consumed += 1
                 self.lockstep_steps += 1

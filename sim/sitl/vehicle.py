@@ -288,6 +288,9 @@ class SitlVehicle:
         self._last_report_t = -math.inf
         self._reported_rejects = 0
         self._gcs_heartbeat_t: float | None = None
+        self.heartbeats_sent = 0
+        """HEARTBEATs sent (stream and :meth:`message_now`)."""
+        self._last_heartbeat: mavlink.MAVLink_heartbeat_message | None = None
         self.gcs_failsafe = GcsFailsafe()  # ArduSub's failsafe_gcs_check (sim/sitl/gcs_failsafe.py)
         self.guided = GuidedControl()  # ArduSub's GUIDED velocity control (sim/sitl/guided.py)
         self._outbox = _Outbox()
@@ -853,7 +856,10 @@ class SitlVehicle:
     def _send_stream_message(self, msg_id: int) -> None:
         mav = self._mav
         if msg_id == M.MAVLINK_MSG_ID_HEARTBEAT:
-            mav.send(self.heartbeat())
+            heartbeat = self.heartbeat()
+            self.heartbeats_sent += 1
+            self._last_heartbeat = heartbeat
+            mav.send(heartbeat)
             return
         eta, nu = self._measured()
         psi = float(eta[2])
@@ -953,6 +959,18 @@ class SitlVehicle:
         """One streamable message (``STREAMABLE``) stamped now, out of its stream: the lock-stepped
         server's end-of-step SYSTEM_TIME and its HEARTBEAT to a new peer (sim/sitl/server.py)."""
         self._send_stream_message(msg_id)
+        return self._outbox.take()
+
+    def repeat_heartbeat(self) -> list[bytes]:
+        """A HEARTBEAT with the status of the last one sent (a new packet), or the current one
+        before any: the lock-stepped server's wall-clock heartbeat (sim/sitl/server.py), a sign
+        of life that tells nothing new, so that when it lands in the simulated time (the
+        machine's pace) does not change what the companion learns, nor when."""
+        last = self._last_heartbeat
+        if last is None:
+            return self.message_now(M.MAVLINK_MSG_ID_HEARTBEAT)
+        self._mav.send(self._mav.heartbeat_encode(last.type, last.autopilot, last.base_mode,
+                                                  last.custom_mode, last.system_status))
         return self._outbox.take()
 
     def heartbeat(self) -> mavlink.MAVLink_heartbeat_message:
