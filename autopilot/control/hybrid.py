@@ -105,15 +105,9 @@ class HybridController:
         block = np.empty(block_shape)
         kblock = block if kernel_shape is None else block.reshape(kernel_shape)
         elapsed = dyn._elapsed + dt
-        flags = lk.F_STARTED
+        flags = dyn._flags(nu_dot, achieved_tau, None)  # started: the laws hold their shape
         if kin._has_filter:
             flags |= lk.F_FILTER
-        if dyn._accel_memory:
-            flags |= lk.F_ACCEL
-        if nu_dot is not None:
-            flags |= lk.F_NU_DOT
-        if achieved_tau is not None:
-            flags |= lk.F_ACHIEVED
         args = (kin._kp, dyn._dp, eta, nu, nu_dot_f, r_eta, r_dot, r_ddot, achieved, lk.NO_VECTOR,
                 flags, dt, elapsed, kin._state, dyn._state, kblock)
         try:
