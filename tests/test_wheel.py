@@ -167,6 +167,9 @@ def _env() -> dict[str, str]:
            if k not in (CONFIG_DIR_ENV, "PYTHONPATH", "PYTHONHOME", "VIRTUAL_ENV")}
     env["PYTHONNOUSERSITE"] = "1"
     env["PYTHONUNBUFFERED"] = "1"
+    # The installed wheel flies its kernels as plain Python: the fallback of a platform without
+    # numba (autopilot/jit.py), in a real service and SITL; and no compile of the new install.
+    env["UUV_AUTOPILOT_JIT"] = "0"
     return env
 
 
@@ -179,13 +182,14 @@ from autopilot.estimation.estimator import load_estimator_config
 from autopilot.guidance.library import available_paths, load_path
 from autopilot.service.config import load_service_config
 from autopilot.vehicle.model import available_vehicles, load_vehicle
+from autopilot import jit
 cfg = load_service_config()
 load_estimator_config(); load_path("paper_straight"); load_vehicle("bluerov2")
 print(json.dumps({
     "autopilot": autopilot.__file__, "sim": sim.__file__, "bundled": str(bundled_config_dir()),
     "service": str(config_file("service.yaml")), "gains": str(default_gains_path()),
     "vehicles": available_vehicles(), "paths": available_paths(), "controller": cfg.controller,
-    "sys_path": sys.path,
+    "sys_path": sys.path, "jit": jit.ENABLED,
 }))
 """
 
@@ -213,6 +217,7 @@ def test_installed_wheel_runs_from_anywhere_with_its_bundled_config(installed: d
     assert not any(Path(p).resolve() == ROOT.resolve() for p in probe["sys_path"] if p)
     assert {"bluerov2", "paper_uuv"} <= set(probe["vehicles"])
     assert {"paper_straight", "paper_circle"} <= set(probe["paths"])
+    assert probe["jit"] is False  # the plain-Python kernels (UUV_AUTOPILOT_JIT=0, _env)
 
     for cmd in ("sim", "run"):
         assert "usage:" in _check(_run([exe, cmd, "--help"], cwd=work, env=env), f"{cmd} --help")
