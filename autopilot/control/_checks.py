@@ -6,6 +6,7 @@ They run before a law touches its state, so a rejected step leaves the law exact
 from __future__ import annotations
 
 import math
+from typing import overload
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -75,3 +76,38 @@ def positive_vector(name: str, value: object) -> Array:
         raise ValueError(f"{name} must be 3 finite numbers > 0, got {value!r}")
     arr.setflags(write=False)
     return arr
+
+
+class KernelParameter:
+    """A law's scalar option that lives in its kernel parameter array (``array``, an attribute
+    of the law such as ``_kp``, at ``index``): read back as a float, checked finite and > 0 (or
+    >= 0 with ``allow_zero``) when set; ``unit`` (e.g. ``" s"``) goes into the error message."""
+
+    def __init__(self, array: str, index: int, doc: str, *, allow_zero: bool = False,
+                 unit: str = "") -> None:
+        self.array, self.index, self.allow_zero, self.unit = array, index, allow_zero, unit
+        self.__doc__ = doc
+        self.name = ""
+
+    def __set_name__(self, owner: type, name: str) -> None:
+        self.name = name
+
+    @overload
+    def __get__(self, obj: None, objtype: type | None = None) -> KernelParameter: ...
+    @overload
+    def __get__(self, obj: object, objtype: type | None = None) -> float: ...
+
+    def __get__(self, obj: object | None, objtype: type | None = None) -> KernelParameter | float:
+        if obj is None:
+            return self
+        params: Array = getattr(obj, self.array)
+        return float(params[self.index])
+
+    def __set__(self, obj: object, value: float) -> None:
+        v = float(value)
+        ok = math.isfinite(v) and (v >= 0.0 if self.allow_zero else v > 0.0)
+        if not ok:
+            bound = ">= 0" if self.allow_zero else "> 0"
+            raise ValueError(f"{self.name} must be a finite number {bound}{self.unit}, got {value!r}")
+        params: Array = getattr(obj, self.array)
+        params[self.index] = v

@@ -52,7 +52,6 @@ the kernel takes the force as an input.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Callable
 from typing import Any
 
@@ -61,6 +60,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from autopilot.control import law_kernels as lk
 from autopilot.control._checks import (
+    KernelParameter,
     check_batch_shape,
     check_dt,
     check_estimate,
@@ -83,13 +83,6 @@ _INTERNAL_ROWS = (("S", lk.S), ("e_vel", lk.E_VEL), ("e_vel_dot", lk.E_VEL_DOT),
                   # e and C + D, then the switching term; they sum to tau_raw.
                   ("tau_ff", lk.TAU_FF), ("tau_accel", lk.TAU_ACCEL), ("tau_e", lk.TAU_E),
                   ("tau_hydro", lk.TAU_HYDRO), ("tau_switch", lk.TAU_SWITCH))
-
-
-def _nonnegative(name: str, value: float, unit: str) -> float:
-    v = float(value)
-    if not (math.isfinite(v) and v >= 0.0):
-        raise ValueError(f"{name} must be a finite number >= 0{unit}, got {value!r}")
-    return v
 
 
 class SlidingModeBase:
@@ -149,35 +142,13 @@ class SlidingModeBase:
         raise NotImplementedError
 
     # -- options, validated and written to the kernel's parameters ------------------------------
-    @property
-    def soft_start_sigma(self) -> float:
-        """The soft start's time constant sigma (s); 0 switches it off."""
-        return float(self._dp[lk.DP_SIGMA])
-
-    @soft_start_sigma.setter
-    def soft_start_sigma(self, value: float) -> None:
-        self._dp[lk.DP_SIGMA] = _nonnegative("soft_start_sigma", value, " s")
-
-    @property
-    def accel_time_constant(self) -> float:
-        """Time constant (s) of the ``"filtered"`` acceleration."""
-        return float(self._dp[lk.DP_ACCEL_TC])
-
-    @accel_time_constant.setter
-    def accel_time_constant(self, value: float) -> None:
-        tc = float(value)
-        if not (math.isfinite(tc) and tc > 0.0):
-            raise ValueError(f"accel_time_constant must be a finite number > 0 s, got {tc!r}")
-        self._dp[lk.DP_ACCEL_TC] = tc
-
-    @property
-    def anti_windup_tolerance(self) -> float:
-        """The relative shortfall (of 1 + |command|) beyond which an axis counts as saturated."""
-        return float(self._dp[lk.DP_TOLERANCE])
-
-    @anti_windup_tolerance.setter
-    def anti_windup_tolerance(self, value: float) -> None:
-        self._dp[lk.DP_TOLERANCE] = _nonnegative("anti_windup_tolerance", value, "")
+    soft_start_sigma = KernelParameter("_dp", lk.DP_SIGMA, "The soft start's time constant sigma (s); 0 "
+                                       "switches it off.", allow_zero=True, unit=" s")
+    accel_time_constant = KernelParameter("_dp", lk.DP_ACCEL_TC,
+                                          'Time constant (s) of the ``"filtered"`` acceleration.', unit=" s")
+    anti_windup_tolerance = KernelParameter(
+        "_dp", lk.DP_TOLERANCE, "The relative shortfall (of 1 + |command|) beyond which an axis "
+        "counts as saturated.", allow_zero=True)
 
     @property
     def accel_source(self) -> str:

@@ -40,11 +40,11 @@ from numpy.typing import NDArray
 
 from autopilot.control import law_kernels as lk
 from autopilot.control._checks import (
+    KernelParameter,
     check_batch_shape,
     check_dt,
     check_estimate,
     check_reference,
-    positive_number,
     positive_vector,
 )
 from autopilot.state import Estimate, Reference
@@ -98,32 +98,10 @@ class Backstepping:
         self.reset()
 
     # -- gains and options: validated, and written to the kernel's parameters -------------------
-    @property
-    def k_a(self) -> float:
-        """Position gain (1/s)."""
-        return float(self._kp[lk.KP_KA])
-
-    @k_a.setter
-    def k_a(self, value: float) -> None:
-        self._kp[lk.KP_KA] = positive_number("k_a", value)
-
-    @property
-    def k_b(self) -> float:
-        """Heading gain (1/s)."""
-        return float(self._kp[lk.KP_KB])
-
-    @k_b.setter
-    def k_b(self, value: float) -> None:
-        self._kp[lk.KP_KB] = positive_number("k_b", value)
-
-    @property
-    def vc_dot_time_constant(self) -> float:
-        """Time constant (s) of the ``"filtered"`` V_c_dot."""
-        return float(self._kp[lk.KP_TC])
-
-    @vc_dot_time_constant.setter
-    def vc_dot_time_constant(self, value: float) -> None:
-        self._kp[lk.KP_TC] = positive_number("vc_dot_time_constant", value)
+    k_a = KernelParameter("_kp", lk.KP_KA, "Position gain (1/s).")
+    k_b = KernelParameter("_kp", lk.KP_KB, "Heading gain (1/s).")
+    vc_dot_time_constant = KernelParameter("_kp", lk.KP_TC,
+                                           'Time constant (s) of the ``"filtered"`` V_c_dot.')
 
     @property
     def vc_dot_source(self) -> str:
