@@ -298,9 +298,6 @@ def _stage_table(allocator: Allocator, inverse: Array | None, motor_of: list[int
         np.asarray(motor_of, dtype=float), Bc.T, layout.curve_table]), dtype=float)
 
 
-_RC_IGNORE_ALL = (rc.RC_IGNORE,) * rc.RC_OVERRIDE_CHANNELS
-
-
 @dataclass(frozen=True)
 class Setpoint:
     """One cycle's output: the message, the wrench it will produce, and the values sent
@@ -488,9 +485,7 @@ class _MixerOutput(_OutputStage):
         if z != rc.MANUAL_Z_NEUTRAL:
             raise ValueError(f"{type(self).__name__} sends no throttle: the heave channel needs "
                              "ardusub-manual")
-        raw = list(_RC_IGNORE_ALL)
-        raw[rc.RC_YAW - 1], raw[rc.RC_FORWARD - 1], raw[rc.RC_LATERAL - 1] = r, x, y
-        return mavlink2.MAVLink_rc_channels_override_message(self.target_system, self.target_component, *raw)
+        return encode.rc_override_pwm(self.target_system, self.target_component, x, y, r)
 
 
 class ManualControlOutput(_MixerOutput):
@@ -510,9 +505,9 @@ class ManualControlOutput(_MixerOutput):
     _rc_message = False
 
     def _message(self, x: int, y: int, r: int, z: int) -> mavlink2.MAVLink_message:
-        """MANUAL_CONTROL from the kernel's integers (in range by construction): the message
-        ``encode.manual_control`` builds for those sticks (x forward, y lateral, r yaw, z throttle)."""
-        return mavlink2.MAVLink_manual_control_message(self.target_system, x, y, z, r, 0)
+        """MANUAL_CONTROL from the kernel's integers (in range by construction; x forward,
+        y lateral, r yaw, z throttle)."""
+        return encode.manual_control_sticks(self.target_system, x, y, z, r)
 
 
 class RcOverrideOutput(_MixerOutput):

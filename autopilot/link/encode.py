@@ -78,9 +78,15 @@ def manual_control(target_system: int, forward: float, lateral: float, yaw: floa
     (f, lat, r), clamped, nonfinite = _normalized((forward, lateral, yaw))
     zi = int(z) if isinstance(z, int) and not isinstance(z, bool) else MANUAL_Z_NEUTRAL
     z_sent = MANUAL_Z_NEUTRAL if nonfinite else max(MANUAL_Z_MIN, min(MANUAL_Z_MAX, zi))
-    msg = mavlink2.MAVLink_manual_control_message(
-        target_system, _stick(f), _stick(lat), z_sent, _stick(r), 0)
+    msg = manual_control_sticks(target_system, _stick(f), _stick(lat), z_sent, _stick(r))
     return Encoded(msg, clamped or z_sent != zi, nonfinite)
+
+
+def manual_control_sticks(target_system: int, x: int, y: int, z: int,
+                          r: int) -> mavlink2.MAVLink_manual_control_message:
+    """MANUAL_CONTROL from integer sticks already in range: x forward, y lateral, r yaw in
+    +-1000, z throttle in 0..1000 (the output stage's kernels compute them so)."""
+    return mavlink2.MAVLink_manual_control_message(target_system, x, y, z, r, 0)
 
 
 def manual_control_neutral(target_system: int) -> mavlink2.MAVLink_manual_control_message:
@@ -96,12 +102,20 @@ def _override(target_system: int, target_component: int,
     return mavlink2.MAVLink_rc_channels_override_message(target_system, target_component, *raw)
 
 
+def rc_override_pwm(target_system: int, target_component: int, forward: int, lateral: int,
+                    yaw: int) -> mavlink2.MAVLink_rc_channels_override_message:
+    """RC_CHANNELS_OVERRIDE of ch5/ch6/ch4 from pulses already in range (us); every other
+    channel ignored."""
+    raw = [RC_IGNORE] * RC_OVERRIDE_CHANNELS
+    raw[RC_YAW - 1], raw[RC_FORWARD - 1], raw[RC_LATERAL - 1] = yaw, forward, lateral
+    return mavlink2.MAVLink_rc_channels_override_message(target_system, target_component, *raw)
+
+
 def rc_override(target_system: int, target_component: int, forward: float, lateral: float,
                 yaw: float) -> Encoded:
     """RC_CHANNELS_OVERRIDE from normalized forward/lateral/yaw: ch5/ch6/ch4 in 1100..1900 us."""
     (f, lat, r), clamped, nonfinite = _normalized((forward, lateral, yaw))
-    msg = _override(target_system, target_component,
-                    {RC_YAW: _pwm(r), RC_FORWARD: _pwm(f), RC_LATERAL: _pwm(lat)})
+    msg = rc_override_pwm(target_system, target_component, _pwm(f), _pwm(lat), _pwm(r))
     return Encoded(msg, clamped, nonfinite)
 
 
