@@ -17,10 +17,15 @@ $(STAMP): pyproject.toml
 demo: $(STAMP)
 	$(BIN)/uuv-autopilot demo
 
+# The suite runs on two pytest-xdist workers, a test file per worker at a time (module fixtures
+# fly once): most of its time is real-time SITL flights that wait on the vehicle's clock, so two
+# at once overlap on 2 cores (10 -> 5 minutes). TEST_JOBS=0 runs it in one process.
+TEST_JOBS ?= 2
+
 test: $(STAMP)
 	$(BIN)/ruff check autopilot sim tests
 	$(BIN)/mypy
-	$(BIN)/python -m pytest; rc=$$?; \
+	$(BIN)/python -m pytest -n $(TEST_JOBS) --dist loadfile; rc=$$?; \
 	if [ $$rc -eq 5 ]; then echo 'pytest collected no tests' >&2; exit 1; fi; exit $$rc
 
 # The fast inner loop (under a minute on 2 cores): lint, types, and the unit tests only. Left out:
