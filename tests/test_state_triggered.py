@@ -213,6 +213,51 @@ def test_expects_state_from_the_stamps_interval() -> None:
     assert sched.expects_state(0.20)
 
 
+def test_the_grace_lasts_past_the_expected_stamp_whatever_the_streams_phase() -> None:
+    """ArduSub's streams keep the phase of their request: a 50 Hz ATTITUDE may be due half a
+    period after a 100 Hz deadline. The timer waits until half a period past the expected stamp
+    (at most 0.9 of a period), so it does not race the state it waits for."""
+    sched = ControlScheduler(_Clock(time.monotonic() - 10.0), PERIOD, LoopStats())
+    assert sched.state_grace(1.0) == pytest.approx(0.5 * PERIOD)   # the interval not known yet
+    for k in range(10):   # stamps in phase with the deadlines
+        sched.state("ATTITUDE", 0.02 * k, 0.0)
+    assert sched.state_grace(0.20) == pytest.approx(0.5 * PERIOD)
+    assert sched.state_grace(0.21) == 0.0   # no state due in this cycle: the timer at once
+    out = ControlScheduler(_Clock(time.monotonic() - 10.0), PERIOD, LoopStats())
+    for k in range(10):   # half a period out of phase: due 5 ms after the deadline
+        out.state("ATTITUDE", 0.005 + 0.02 * k, 0.0)
+    assert out.expected_stamp(0.20) == pytest.approx(0.205)
+    assert out.state_grace(0.20) == pytest.approx(0.9 * PERIOD)   # past 5 ms, capped
+    assert out.state_grace(0.21) == 0.0
+    for k in range(10):   # due 2 ms after it
+        out.state("ATTITUDE", 1.002 + 0.02 * k, 0.0)
+    assert out.state_grace(1.20) == pytest.approx(0.002 + 0.5 * PERIOD)
+    timer_only = ControlScheduler(_Clock(time.monotonic() - 10.0), PERIOD, LoopStats(),
+                                  state_trigger=False)
+    assert timer_only.state_grace(1.0) == 0.0
+
+
+def test_the_spin_window_brackets_the_expected_state_and_ends_with_the_grace() -> None:
+    """``control.state_spin``: the loop polls from a quarter of the window before the expected
+    stamp's local moment, for the window, never past the grace; off at 0, and never negative."""
+    clock = _Clock(time.monotonic() - 10.0)
+    sched = ControlScheduler(clock, PERIOD, LoopStats(), state_spin=0.002)
+    sched.inbound_pending = lambda: False
+    for k in range(10):
+        sched.state("ATTITUDE", 0.005 + 0.02 * k, 0.0)
+    moment = clock.local_time(0.205)
+    end = clock.local_time(0.20) + sched.state_grace(0.20)
+    start, stop = sched._spin_window(0.20, end)
+    assert start == pytest.approx(moment - 0.0005) and stop == pytest.approx(moment + 0.0015)
+    assert sched._spin_window(0.20, moment) == pytest.approx((moment - 0.0005, moment))
+    assert sched._spin_window(0.21, end) is None   # no state due in that period
+    off = ControlScheduler(clock, PERIOD, LoopStats())
+    off.inbound_pending = lambda: False
+    assert off._spin_window(0.20, end) is None
+    with pytest.raises(ValueError, match="state_spin"):
+        ControlScheduler(clock, PERIOD, LoopStats(), state_spin=-1.0)
+
+
 class _Pending:
     def __init__(self) -> None:
         self.waiting = False

@@ -88,6 +88,7 @@ class CompanionService:
         lockstep_timeout = config.lockstep_timeout
         self.scheduler = ControlScheduler(self.clock, self.period, self.stats, lockstep=config.lockstep,
                                           state_trigger=config.state_trigger,
+                                          state_spin=config.state_spin,
                                           lockstep_timeout=lockstep_timeout)
         self.session.on_state = self.scheduler.state  # state-triggered cycles
         self._state_stamp: float | None = None   # lockstep: vehicle s of the newest state accepted

@@ -140,6 +140,11 @@ class ServiceConfig:
     """``control.state_trigger``: a cycle runs as soon as the state sample crossing its deadline
     has been handled, the timer as the fallback (``autopilot.service.scheduler``); false: on the
     timer only (the loop before issue 12, kept for comparison: ``sim.bench.service_loop``)."""
+    state_spin: float = 0.002
+    """``control.state_spin`` (s, local; 0 = off): the loop polls its socket for this window
+    around an expected state sample instead of sleeping through it, so the state -> setpoint
+    path starts on a warm CPU (``autopilot.service.scheduler``, "Warm for the state"); it costs
+    up to the window's length in CPU per state sample."""
     realtime_priority: int = 0
     """``control.realtime_priority``: 0 (the default) leaves the scheduling to the OS; 1..99 runs
     the control loop's thread under ``SCHED_FIFO`` at that priority (Linux, needs root or
@@ -239,6 +244,7 @@ def service_config_from_mapping(data: Mapping[str, Any], source: str) -> Service
     rate = ctl.take_float("rate", 100.0, min=1.0, max=1000.0)
     state_trigger = ctl.take_bool("state_trigger", True)
     realtime_priority = ctl.take_int("realtime_priority", 0, min=0, max=99)
+    state_spin = ctl.take_float("state_spin", 0.002, min=0.0, max=0.05)
     controller = ctl.take_str("controller", "BB+BSMC")
     gains_file = _resolve(ctl.take_str("gains", "controller.yaml"))
     if controller not in controller_names():
@@ -364,7 +370,7 @@ def service_config_from_mapping(data: Mapping[str, Any], source: str) -> Service
         recording_dir=recording_dir, record_tlog=record_tlog, record_cycles=record_cycles,
         vehicle_model=model, path=path, gcs=gcs, min_rates=min_rates, depth=depth,
         record_mcap=record_mcap, foxglove=foxglove, lockstep=lockstep, lockstep_timeout=lockstep_timeout,
-        state_trigger=state_trigger, realtime_priority=realtime_priority,
+        state_trigger=state_trigger, state_spin=state_spin, realtime_priority=realtime_priority,
     )
 
 

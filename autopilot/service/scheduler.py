@@ -12,9 +12,27 @@ on what woke it. Two things can wake it (both counted in :class:`LoopStats`):
   next timer deadline. A state may wake a cycle at most half a period before its deadline's
   local moment (a burst of stamps cannot run a burst of cycles);
 - **the timer** (timer-triggered, the fallback): the deadline's local moment from the fitted
-  :class:`VehicleClock`, plus, when a state sample is expected inside the cycle's period (from the
-  newest stamp and the stamps' interval), a grace of half a period to wait for it. A silent
-  vehicle therefore still gets its cycles (neutral setpoints, the watchdog), on time.
+  :class:`VehicleClock`, plus, when a state sample is expected inside the cycle's period (its
+  stamp predicted from the newest stamp and the stamps' interval), a grace that lasts until half
+  a period after that stamp's moment (at most ``STATE_WAIT_MAX_FRACTION`` of a period; half a
+  period while the interval is not known). The stamps' phase is the vehicle's (ArduSub's streams
+  keep the phase of their request), so a state may be due anywhere inside the period: a grace of
+  a fixed half period raced the state of a stream half a period out of phase, and lost about one
+  cycle in seventy to the timer (issue 12, the relay's p99). A silent vehicle still gets its
+  cycles (neutral setpoints, the watchdog), on time.
+
+**Warm for the state** (``control.state_spin``, the spin window, s): the loop sleeps until a
+quarter of the window before the expected state's moment, then polls the socket (yielding the CPU
+between polls, never blocking) until the state has been handled or the window has passed, and
+only then sleeps out the rest of the grace. A process woken from sleep by the datagram runs its
+first few hundred microseconds several times slower than a warm one (measured here: parsing a
+state datagram 31 us back to back, 43 us after a 5 ms spin, 125 us after a 5 ms sleep; a
+virtual CPU that halts loses its caches), and that start is exactly the state -> setpoint path.
+The window costs about its length in CPU per state sample (2 ms at 50 Hz: 10 % of a core at
+most, a few % in practice, since the state usually lands early in it); 0 turns it off.
+
+Periods, graces and the early limit are vehicle seconds, turned into local ones at the clock's
+rate (a SITL at ``--speed 5`` has a fifth of the local time for each).
 
 **Straight from the datagram** (:meth:`ControlScheduler.datagram_done`, attached by the service to
 its MAVLink endpoint): a state-triggered cycle runs inside the callback of the datagram whose
@@ -80,7 +98,12 @@ STAMP_TOLERANCE_S = 0.0005
 """time_boot_ms is whole milliseconds: a stamp within this of ``t_k`` is at ``t_k``."""
 
 STATE_WAIT_FRACTION = 0.5
-"""The timer waits this share of a period past the deadline for an expected state sample."""
+"""The timer waits this share of a period past an expected state sample's stamp for it (past the
+deadline while the stamps' interval is not known)."""
+
+STATE_WAIT_MAX_FRACTION = 0.9
+"""The timer never waits more than this share of a period past the deadline (the next cycle's
+deadline follows)."""
 
 EARLY_FRACTION = 0.5
 """A state sample may wake a cycle at most this share of a period before its deadline."""
@@ -101,6 +124,9 @@ LOCKSTEP_FORWARD_SLACK_S = 0.05
 
 MAX_DRAIN_YIELDS = 64
 """At most this many event-loop turns to read datagrams already waiting before a cycle."""
+
+STATE_SPIN_LEAD = 0.25
+"""The spin for an expected state starts this share of the window before its moment."""
 
 LOCKSTEP_SPIN_S = 0.002
 """Lockstep: after a setpoint, poll the socket this long (local s) for the SITL's step before
@@ -225,11 +251,14 @@ class ControlScheduler:
     the module doc. ``lockstep``: the vehicle's time is driven by our setpoints;
     ``inbound_pending``: says whether datagrams wait in the link's socket (read before a
     state-triggered cycle); ``state_trigger`` false: the timer only (``control.state_trigger``,
-    the loop before issue 12; lockstep always triggers on the vehicle's steps)."""
+    the loop before issue 12; lockstep always triggers on the vehicle's steps); ``state_spin``
+    (local s, 0 = off): the window polled for an expected state (``control.state_spin``, module
+    doc)."""
 
     def __init__(self, clock: VehicleClock, period: float, stats: LoopStats, *,
                  lockstep: bool = False, inbound_pending: Callable[[], bool] | None = None,
-                 lockstep_timeout: float = LOCKSTEP_TIMEOUT_S, state_trigger: bool = True) -> None:
+                 lockstep_timeout: float = LOCKSTEP_TIMEOUT_S, state_trigger: bool = True,
+                 state_spin: float = 0.0) -> None:
         self.clock = clock
         self.period = period
         self.stats = stats
@@ -237,6 +266,9 @@ class ControlScheduler:
         self.inbound_pending = inbound_pending
         self.lockstep_timeout = lockstep_timeout
         self.state_trigger = state_trigger or lockstep
+        if not (math.isfinite(state_spin) and state_spin >= 0.0):
+            raise ValueError(f"state_spin must be >= 0 s, got {state_spin}")
+        self.state_spin = state_spin
         self._triggers = (LOCKSTEP_TRIGGERS if lockstep else STATE_TRIGGERS) if self.state_trigger \
             else frozenset()
         self._waker: Waker | None = None
@@ -303,7 +335,7 @@ class ControlScheduler:
         clock, period = self.clock, self.period
         deadline = clock.local_time(target)
         now = time.monotonic()
-        if deadline - EARLY_FRACTION * period > now:
+        if deadline - self._local(EARLY_FRACTION * period) > now:
             self.wake()   # too early: the loop task waits for the earliest moment
             return
         self._target = None   # one cycle per deadline, whatever arrives next
@@ -332,17 +364,38 @@ class ControlScheduler:
     def _crossed(self, t: float) -> bool:
         return self._newest >= t - STAMP_TOLERANCE_S
 
-    def expects_state(self, t: float) -> bool:
-        """A state sample is expected with a stamp in ``[t, t + period)``: from the newest stamp
-        and the shortest recent interval between stamps (True while that is not known yet; False
-        once the stamps stopped for four intervals: a silent vehicle's cycles are not delayed)."""
+    def expected_stamp(self, t: float) -> float | None:
+        """The stamp (vehicle s) of the state sample expected in ``[t, t + period)``, from the
+        newest stamp and the shortest recent interval between stamps; None when none is expected
+        there (or the stamps stopped for four intervals: a silent vehicle's cycles are not
+        delayed). While the interval is not known yet, ``t`` (one may come at any moment)."""
         if not self._intervals or self._newest == -math.inf:
-            return True
+            return t
         step = min(self._intervals)
         if t - self._newest > 4.0 * step + self.period:   # the stream stopped: nothing to wait for
-            return False
+            return None
         n = max(1, math.ceil((t - STAMP_TOLERANCE_S - self._newest) / step))
-        return self._newest + n * step < t + self.period - STAMP_TOLERANCE_S
+        stamp = self._newest + n * step
+        return max(t, stamp) if stamp < t + self.period - STAMP_TOLERANCE_S else None
+
+    def expects_state(self, t: float) -> bool:
+        """A state sample is expected with a stamp in ``[t, t + period)`` (:meth:`expected_stamp`)."""
+        return self.expected_stamp(t) is not None
+
+    def state_grace(self, t: float) -> float:
+        """How long (vehicle s) past ``t``'s deadline the timer waits for the state sample expected
+        in the cycle's period (0 when none is): until ``STATE_WAIT_FRACTION`` of a period past
+        its stamp, at most ``STATE_WAIT_MAX_FRACTION`` of a period."""
+        stamp = self.expected_stamp(t) if self.state_trigger else None
+        if stamp is None:
+            return 0.0
+        period = self.period
+        return min(stamp - t + STATE_WAIT_FRACTION * period, STATE_WAIT_MAX_FRACTION * period)
+
+    def _local(self, vehicle_s: float) -> float:
+        """A span of vehicle time (s) in local seconds, at the clock's rate."""
+        rate = self.clock.rate
+        return vehicle_s / rate if rate > 0 else vehicle_s
 
     async def _wait(self, t: float, local_deadline: float) -> None:
         """Until a trigger stamp at or past ``t`` is handled, or local ``local_deadline``. The
@@ -365,6 +418,42 @@ class ControlScheduler:
             self._target = None
             if handle is not None:
                 handle.cancel()
+
+    def _waiting_on(self, t: float) -> bool:
+        """Nothing has ended the wait for ``t`` yet (its state, a cycle run from a datagram, an
+        error of one, or a stop)."""
+        return not (self._crossed(t) or self._ran_direct is not None
+                    or self._direct_error is not None or self._stopped())
+
+    def _spin_window(self, t: float, end: float) -> tuple[float, float] | None:
+        """The local moments (s) between which to poll for the state expected in ``t``'s period
+        (``state_spin``: from ``STATE_SPIN_LEAD`` of the window before its moment), ending at the
+        grace's ``end`` at the latest; None when no state is expected or the spin is off."""
+        window = self.state_spin
+        if window <= 0.0 or self.inbound_pending is None or not self.state_trigger:
+            return None
+        stamp = self.expected_stamp(t)
+        if stamp is None:
+            return None
+        start = self.clock.local_time(stamp) - STATE_SPIN_LEAD * window
+        stop = min(start + window, end)
+        return (start, stop) if stop > start else None
+
+    async def _spin(self, t: float, until: float) -> None:
+        """Poll the socket until the state crossing ``t`` has been handled (a datagram may run the
+        cycle meanwhile: :meth:`datagram_done`) or local ``until``; the CPU is yielded between
+        polls, and the event loop turns whenever a datagram waits."""
+        pending = self.inbound_pending
+        assert pending is not None
+        self._target = t
+        try:
+            while self._waiting_on(t) and time.monotonic() < until:
+                if pending():
+                    await asyncio.sleep(0)   # the loop reads it (and may run the cycle from it)
+                else:
+                    os.sched_yield()
+        finally:
+            self._target = None
 
     async def _drain(self) -> None:
         """Let the event loop read what already waits in the socket (the other state messages
@@ -486,17 +575,24 @@ class ControlScheduler:
         if self._crossed(t_next):
             await asyncio.sleep(0)
         else:
-            grace = (STATE_WAIT_FRACTION * period
-                     if self.state_trigger and self.expects_state(t_next) else 0.0)
-            if deadline + grace > time.monotonic():
-                await self._wait(t_next, deadline + grace)
-            else:
-                await asyncio.sleep(0)
+            grace = self._local(self.state_grace(t_next))
+            end = deadline + grace
+            spin = self._spin_window(t_next, end)
+            if spin is not None:
+                if spin[0] > time.monotonic():
+                    await self._wait(t_next, spin[0])
+                if self._waiting_on(t_next):
+                    await self._spin(t_next, spin[1])
+            if self._waiting_on(t_next):
+                if end > time.monotonic():
+                    await self._wait(t_next, end)
+                else:
+                    await asyncio.sleep(0)
         if self._ran_direct is not None or self._direct_error is not None:
             return None
         triggered = self._crossed(t_next)
         if triggered:
-            earliest = deadline - EARLY_FRACTION * period
+            earliest = deadline - self._local(EARLY_FRACTION * period)
             if earliest > time.monotonic():   # never more than half a period early
                 assert self._waker is not None
                 await self._waker.wait_until(earliest)

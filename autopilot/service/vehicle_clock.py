@@ -33,6 +33,8 @@ import math
 from collections import deque
 from dataclasses import dataclass
 
+import numpy as np
+
 
 class ClockVerdict(enum.Enum):
     """What :meth:`VehicleClock.observe` did with a stamp."""
@@ -86,6 +88,8 @@ class VehicleClock:
         self._candidate: list[ClockSample] = []
         self._last_fit = -float("inf")
         self._samples: deque[ClockSample] = deque()
+        self._locals: deque[float] = deque()     # the samples' times again, as floats for the fit
+        self._vehicles: deque[float] = deque()
         self._rate = nominal_rate
         self._fitted = False
         self._offset = 0.0
@@ -116,6 +120,8 @@ class VehicleClock:
         """Forget the fit (``resets`` counts it); ``reboot`` also counts a vehicle restart."""
         self.reboots += int(reboot)
         self._samples.clear()
+        self._locals.clear()
+        self._vehicles.clear()
         self._rate = self.nominal_rate
         self._fitted = False
         self._last_fit = -float("inf")
@@ -185,9 +191,14 @@ class VehicleClock:
         return ClockVerdict.REBOOT
 
     def _append(self, local: float, vehicle: float) -> None:
-        self._samples.append(ClockSample(local, vehicle))
-        while self._samples and self._samples[-1].local - self._samples[0].local > self.window:
-            self._samples.popleft()
+        samples, locals_, vehicles = self._samples, self._locals, self._vehicles
+        samples.append(ClockSample(local, vehicle))
+        locals_.append(local)
+        vehicles.append(vehicle)
+        while local - locals_[0] > self.window:
+            samples.popleft()
+            locals_.popleft()
+            vehicles.popleft()
         # The fit is O(window samples): refit a few times a second, not on every stamp (the
         # newest stamp anchors the mapped time in between).
         if not self._fitted or local - self._last_fit >= self.refit_interval:
@@ -203,18 +214,25 @@ class VehicleClock:
         span = last.local - first.local
         if span < 0.2 * self.window:
             return
+        # The fit runs on the path from a state datagram to its cycle, a few times a second, over
+        # a few hundred samples: arrays, not a Python loop per sample (which took about 1 ms on
+        # a 2-core machine and delayed one state's setpoint in twenty; issue 12).
         rate = self._rate
-        samples = list(self._samples)
+        local = np.fromiter(self._locals, dtype=float, count=n)
+        vehicle = np.fromiter(self._vehicles, dtype=float, count=n)
         third = max(1, n // 3)
+        last_third = n - third
         for _ in range(2):  # the least-delayed samples depend on the rate: refine once
-            a = max(samples[:third], key=lambda s: s.vehicle - rate * s.local)
-            b = max(samples[-third:], key=lambda s: s.vehicle - rate * s.local)
-            if b.local - a.local < 0.1 * span or b.vehicle <= a.vehicle:
+            lead = vehicle - rate * local
+            a = int(np.argmax(lead[:third]))
+            b = last_third + int(np.argmax(lead[last_third:]))
+            la, va, lb, vb = float(local[a]), float(vehicle[a]), float(local[b]), float(vehicle[b])
+            if lb - la < 0.1 * span or vb <= va:
                 return
-            rate = (b.vehicle - a.vehicle) / (b.local - a.local)
+            rate = (vb - va) / (lb - la)
         self._rate = rate
         self._fitted = True
-        self._offset = max(s.vehicle - rate * s.local for s in samples)
+        self._offset = float(np.max(vehicle - rate * local))
 
     def vehicle_time(self, local: float) -> float:
         """Vehicle time (s) at local time ``local``: the fitted line, never behind the newest stamp
