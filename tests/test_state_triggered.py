@@ -256,6 +256,8 @@ def test_the_spin_window_brackets_the_expected_state_and_ends_with_the_grace() -
     assert off._spin_window(0.20, end) is None
     with pytest.raises(ValueError, match="state_spin"):
         ControlScheduler(clock, PERIOD, LoopStats(), state_spin=-1.0)
+    sched.no_spin()   # under SCHED_FIFO: a poll would starve the core's ordinary processes
+    assert sched._spin_window(0.20, end) is None and sched.lockstep_spin == 0.0
 
 
 class _Pending:

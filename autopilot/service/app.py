@@ -456,7 +456,7 @@ class CompanionService:
         priority, and for the process's other threads (recorders, telemetry, Zenoh) one below:
         they share the GIL with the loop, and one preempted by an ordinary process while it
         holds the GIL would stall the loop as long (a priority inversion). A warning when the
-        OS refuses."""
+        OS refuses. Under SCHED_FIFO the loop never polls (:meth:`ControlScheduler.no_spin`)."""
         priority = self.config.realtime_priority
         if not priority:
             return
@@ -477,7 +477,9 @@ class CompanionService:
                 if int(task) != own:
                     with contextlib.suppress(OSError):   # a thread that just ended
                         setter(int(task), os.SCHED_FIFO, others)
-        log.info("control loop under SCHED_FIFO, priority %d (the service's other threads %d)",
+        self.scheduler.no_spin()
+        log.info("control loop under SCHED_FIFO, priority %d (the service's other threads %d); "
+                 "it sleeps instead of polling for the state (control.state_spin off)",
                  priority, others.sched_priority)
 
     async def _shutdown(self) -> None:

@@ -144,7 +144,8 @@ class ServiceConfig:
     """``control.state_spin`` (s, local; 0 = off): the loop polls its socket for this window
     around an expected state sample instead of sleeping through it, so the state -> setpoint
     path starts on a warm CPU (``autopilot.service.scheduler``, "Warm for the state"); it costs
-    up to the window's length in CPU per state sample."""
+    up to the window's length in CPU per state sample. Off under ``realtime_priority`` (a
+    SCHED_FIFO loop that polls would starve the core's ordinary processes)."""
     realtime_priority: int = 0
     """``control.realtime_priority``: 0 (the default) leaves the scheduling to the OS; 1..99 runs
     the control loop's thread under ``SCHED_FIFO`` at that priority (Linux, needs root or

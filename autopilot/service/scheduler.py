@@ -269,6 +269,8 @@ class ControlScheduler:
         if not (math.isfinite(state_spin) and state_spin >= 0.0):
             raise ValueError(f"state_spin must be >= 0 s, got {state_spin}")
         self.state_spin = state_spin
+        self.lockstep_spin = LOCKSTEP_SPIN_S
+        """Lockstep: how long (local s) to poll for the vehicle's step after a setpoint."""
         self._triggers = (LOCKSTEP_TRIGGERS if lockstep else STATE_TRIGGERS) if self.state_trigger \
             else frozenset()
         self._waker: Waker | None = None
@@ -353,6 +355,13 @@ class ControlScheduler:
         """End the current wait at once (on stop, or on the state sample awaited)."""
         if self._waiting is not None and not self._waiting.done():
             self._waiting.set_result(None)
+
+    def no_spin(self) -> None:
+        """Sleep instead of polling (both spins off): for a loop under SCHED_FIFO, whose
+        ``sched_yield`` yields to nothing of lower priority, so a poll would starve the core's
+        ordinary processes, the SITL among them, for its whole window."""
+        self.state_spin = 0.0
+        self.lockstep_spin = 0.0
 
     def close(self) -> None:
         """Stop the waker (its timerfd or thread)."""
@@ -610,7 +619,7 @@ class ControlScheduler:
         if not self._crossed(t_next) and last_triggered and pending is not None:
             # the SITL answers within a millisecond or two: poll for its step (yielding the
             # CPU) before sleeping in the event loop, whose wake-up costs more than the wait
-            spin_end = time.monotonic() + LOCKSTEP_SPIN_S
+            spin_end = time.monotonic() + self.lockstep_spin
             while not self._crossed(t_next) and time.monotonic() < spin_end:
                 if pending():
                     await asyncio.sleep(0)   # the loop reads it (its SYSTEM_TIME crosses t_next)
