@@ -1,5 +1,6 @@
 """End to end in depth (issue 11): the 6-DOF SITL vehicle and the service as processes on
-loopback, flying the helix's dive in both depth modes; tracking measured on the SITL's truth.
+loopback, lock-stepped, flying the helix's dive in both depth modes; tracking measured on the
+SITL's truth.
 
 Bounds: after the dive's first 8 s of mission time, every truth depth lies within
 ``DEPTH_BOUND_M`` of the service's depth reference, in ``4dof`` (the service achieves ~0.03 m)
@@ -21,8 +22,7 @@ from sim.sitl.truth import load_truth
 
 pytestmark = [pytest.mark.integration, pytest.mark.slow]
 
-SPEED = 3.0             # SITL speed-up; the service runs on the vehicle's clock
-WALL_S = 10.0           # s of local time the service runs (30 s of vehicle time)
+VEHICLE_S = 30.0        # s of vehicle time flown, lock-stepped (the SITL stops itself there)
 DEPTH_BOUND_M = 0.15    # m, truth depth vs the reference after the first 8 s of the dive
 
 
@@ -39,11 +39,13 @@ def _fly(tmp_path: Path, mode: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]
     """(mission time s, depth reference m, truth depth m) of the engaged cycles."""
     truth = tmp_path / "truth.csv"
     record = tmp_path / "rec"
-    with Processes(tmp_path) as procs:
-        sitl = procs.sitl("--speed", str(SPEED), "--depth", "0.0", "--truth", str(truth))
+    with Processes(tmp_path) as procs:   # lock-stepped: the same flight whatever the machine's load
+        sitl = procs.sitl("--duration", str(VEHICLE_S), "--depth", "0.0", "--truth", str(truth),
+                          lockstep=True)
         service = procs.service("--config", str(_config(tmp_path, mode)), vehicle_port=sitl.port,
-                                record=record, duration=WALL_S)
-        assert service.proc.wait(timeout=WALL_S + 60.0) == 0, service.stderr_text()
+                                record=record, duration=180.0, lockstep=True)
+        assert sitl.proc.wait(timeout=150.0) == 0   # at its --duration of vehicle time
+        assert service.stop() == 0, service.stderr_text()
     run = sorted(p for p in record.iterdir() if p.is_dir())[-1]
     d = np.genfromtxt(run / "cycles.csv", delimiter=",", names=True)
     engaged = d[d["engaged"] > 0]
@@ -68,5 +70,7 @@ def test_depth_hold_dives_on_the_reference_in_alt_hold(tmp_path: Path) -> None:
     late = tm > 20.0
     assert np.any(late) and np.all(np.isfinite(z_ref))
     err = z_ref[late] - z_true[late]
+    print(f"depth-hold after 20 s: RMSE {np.sqrt(np.mean(err ** 2)):.3f} m, mean {np.mean(err):+.3f} m "
+          f"(+: shallower than the reference), max |err| {np.max(np.abs(err)):.3f} m")
     assert float(np.sqrt(np.mean(err ** 2))) < 0.05 and np.max(np.abs(err)) < 0.1
     assert z_true[-1] > 1.5
