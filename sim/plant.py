@@ -30,7 +30,7 @@ from numpy.typing import ArrayLike, NDArray
 from autopilot.allocation.geometry import PLANAR_AXES, ThrusterLayout, load_layout
 from autopilot.ardusub.rc import PWM_MAX, PWM_MIN, PWM_NEUTRAL
 from autopilot.jit import jit
-from autopilot.vehicle.kernels import N_PARAMS, acceleration
+from autopilot.vehicle.kernels import N_PARAMS, rk4_pose
 from autopilot.vehicle.model import VehicleModel, body_to_ned, load_vehicle, wrap_angle
 from sim.noise import PAPER_NOISE
 
@@ -257,38 +257,15 @@ def rk4_batch(params: Array, x: Array, tau: Array, dt: float, w: Array, noisy: N
     ``[x, y, psi, u, v, r]`` (NED pose m, m, rad; body FRD velocity m/s, m/s, rad/s); ``tau`` (M, 3)
     the body FRD wrenches (N, N, N m); ``w`` (M, 6) the process noise, added to row i when
     ``noisy[i]`` (sim/noise.py); ``out`` (M, 6) the next states (may be ``x`` itself: a row is
-    read whole before it is written). The derivative is ``eta_dot = J(psi) nu`` (paper eq. 2) and
-    ``nu_dot = M^-1 (tau - C(nu) nu - D(nu) nu)`` (Fossen 2011 eq. 6.2; paper eq. 1, 3-5), and
-    every operation is the one ``VehicleModel.rk4_step`` makes, in its order, so the states are
-    equal to its, bit for bit. Returns the index of the first row whose next state is not
-    finite, or -1."""
-    half = 0.5 * dt
-    sixth = dt / 6.0
+    read whole before it is written). Each row is ``autopilot.vehicle.kernels.rk4_pose``:
+    ``eta_dot = J(psi) nu`` (paper eq. 2) and ``nu_dot = M^-1 (tau - C(nu) nu - D(nu) nu)``
+    (Fossen 2011 eq. 6.2; paper eq. 1, 3-5), every operation the one ``VehicleModel.rk4_step``
+    makes, in its order, so the states are equal to its, bit for bit. Returns the index of the
+    first row whose next state is not finite, or -1."""
     bad = -1
     for i in range(x.shape[0]):
-        x0, y0, p0, u0, v0, r0 = x[i, 0], x[i, 1], x[i, 2], x[i, 3], x[i, 4], x[i, 5]
-        fx, fy, fn = tau[i, 0], tau[i, 1], tau[i, 2]
-        c, s = math.cos(p0), math.sin(p0)
-        a1x, a1y, a1p = c * u0 - s * v0, s * u0 + c * v0, r0
-        a1u, a1v, a1r = acceleration(params, u0, v0, r0, fx, fy, fn)
-        p1, u1, v1, r1 = p0 + half * a1p, u0 + half * a1u, v0 + half * a1v, r0 + half * a1r
-        c, s = math.cos(p1), math.sin(p1)
-        a2x, a2y, a2p = c * u1 - s * v1, s * u1 + c * v1, r1
-        a2u, a2v, a2r = acceleration(params, u1, v1, r1, fx, fy, fn)
-        p2, u2, v2, r2 = p0 + half * a2p, u0 + half * a2u, v0 + half * a2v, r0 + half * a2r
-        c, s = math.cos(p2), math.sin(p2)
-        a3x, a3y, a3p = c * u2 - s * v2, s * u2 + c * v2, r2
-        a3u, a3v, a3r = acceleration(params, u2, v2, r2, fx, fy, fn)
-        p3, u3, v3, r3 = p0 + dt * a3p, u0 + dt * a3u, v0 + dt * a3v, r0 + dt * a3r
-        c, s = math.cos(p3), math.sin(p3)
-        a4x, a4y, a4p = c * u3 - s * v3, s * u3 + c * v3, r3
-        a4u, a4v, a4r = acceleration(params, u3, v3, r3, fx, fy, fn)
-        nx = x0 + sixth * (a1x + 2.0 * a2x + 2.0 * a3x + a4x)
-        ny = y0 + sixth * (a1y + 2.0 * a2y + 2.0 * a3y + a4y)
-        npsi = p0 + sixth * (a1p + 2.0 * a2p + 2.0 * a3p + a4p)
-        nu_ = u0 + sixth * (a1u + 2.0 * a2u + 2.0 * a3u + a4u)
-        nv = v0 + sixth * (a1v + 2.0 * a2v + 2.0 * a3v + a4v)
-        nr = r0 + sixth * (a1r + 2.0 * a2r + 2.0 * a3r + a4r)
+        nx, ny, npsi, nu_, nv, nr = rk4_pose(params, x[i, 0], x[i, 1], x[i, 2], x[i, 3], x[i, 4],
+                                             x[i, 5], tau[i, 0], tau[i, 1], tau[i, 2], dt)
         if noisy[i]:
             nx, ny, npsi = nx + w[i, 0], ny + w[i, 1], npsi + w[i, 2]
             nu_, nv, nr = nu_ + w[i, 3], nv + w[i, 4], nr + w[i, 5]

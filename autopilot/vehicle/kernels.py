@@ -121,6 +121,36 @@ def rk4(params: Array, u: float, v: float, r: float, X: float, Y: float, N: floa
 
 
 @jit
+def rk4_pose(params: Array, x: float, y: float, psi: float, u: float, v: float, r: float,
+             X: float, Y: float, N: float, h: float
+             ) -> tuple[float, float, float, float, float, float]:
+    """One classical RK4 step of the whole 3-DOF state over ``h`` s, the wrench ``(X, Y, N)``
+    (N, N, N m) held: ``eta_dot = J(psi) nu`` (paper eq. 2) on the NED pose ``(x, y, psi)``
+    (m, m, rad) beside ``rk4_points``' body FRD velocity ``(u, v, r)`` (m/s, m/s, rad/s), with
+    the operations of ``VehicleModel.rk4_step`` in its order (equal states, bit for bit).
+    Returns the next ``(x, y, psi, u, v, r)``."""
+    p = rk4_points(params, u, v, r, X, Y, N, h)
+    u2, v2, r2, u3, v3, r3, u4, v4, r4 = p[3], p[4], p[5], p[6], p[7], p[8], p[9], p[10], p[11]
+    half = 0.5 * h
+    c, s = math.cos(psi), math.sin(psi)
+    a1x, a1y = c * u - s * v, s * u + c * v
+    psi2 = psi + half * r
+    c, s = math.cos(psi2), math.sin(psi2)
+    a2x, a2y = c * u2 - s * v2, s * u2 + c * v2
+    psi3 = psi + half * r2
+    c, s = math.cos(psi3), math.sin(psi3)
+    a3x, a3y = c * u3 - s * v3, s * u3 + c * v3
+    psi4 = psi + h * r3
+    c, s = math.cos(psi4), math.sin(psi4)
+    a4x, a4y = c * u4 - s * v4, s * u4 + c * v4
+    w = h / 6.0
+    return (x + w * (a1x + 2.0 * a2x + 2.0 * a3x + a4x),
+            y + w * (a1y + 2.0 * a2y + 2.0 * a3y + a4y),
+            psi + w * (r + 2.0 * r2 + 2.0 * r3 + r4),
+            p[0], p[1], p[2])
+
+
+@jit
 def _stage(j: tuple[float, float, float, float, float, float, float, float, float], s: float,
            d: tuple[float, float, float, float, float, float, float, float, float]
            ) -> tuple[float, float, float, float, float, float, float, float, float]:
@@ -185,6 +215,7 @@ def _warm() -> None:
     p = np.ones(N_PARAMS)
     acceleration(p, 0.1, 0.2, 0.3, 1.0, 2.0, 3.0)
     rk4(p, 0.1, 0.2, 0.3, 1.0, 2.0, 3.0, 0.01)
+    rk4_pose(p, 1.0, 2.0, 0.5, 0.1, 0.2, 0.3, 1.0, 2.0, 3.0, 0.01)
     rk4_with_transition(p, 0.1, 0.2, 0.3, 1.0, 2.0, 3.0, 0.01)
     p[9] = 0.0
     rk4_with_transition(p, 0.1, 0.2, 0.3, 1.0, 2.0, 3.0, 0.01)
