@@ -193,5 +193,5 @@ def test_ekf_matches_filterpy_predict_and_update_on_a_random_run(vehicle: str) -
             ref.update(H[kind], z, R)
         np.testing.assert_allclose(ekf.x, ref.f.x[:, 0], rtol=1e-9, atol=1e-12)
         np.testing.assert_allclose(ekf.P, ref.f.P, rtol=1e-9, atol=1e-12)
-    assert isinstance(ekf._f, ExtendedKalmanFilter)  # the state lives in filterpy's filter
-    np.testing.assert_array_equal(ekf._f.x[:, 0], ekf.x)
+    assert isinstance(ekf.filterpy_filter, ExtendedKalmanFilter)  # the state lives in filterpy's filter
+    np.testing.assert_array_equal(ekf.filterpy_filter.x[:, 0], ekf.x)

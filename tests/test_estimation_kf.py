@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -18,6 +19,8 @@ from autopilot.estimation.gating import (
 from autopilot.estimation.kinematic_kf import KinematicKF, pose_step, pose_step_floats
 from autopilot.estimation.measurements import MeasurementKind
 from autopilot.vehicle.model import load_vehicle, wrap_angle, wrap_angle_float
+
+ROOT = Path(__file__).resolve().parents[1]
 
 K = MeasurementKind
 
@@ -211,8 +214,8 @@ def test_kf_matches_filterpy_predict_and_update_on_a_random_run() -> None:
         np.testing.assert_allclose(kf.x, ref.f.x[:, 0], rtol=1e-9, atol=1e-12)
         np.testing.assert_allclose(kf.P, ref.f.P, rtol=1e-9, atol=1e-15)
         assert -np.pi <= kf.x[2] < np.pi
-    assert isinstance(kf._f, KalmanFilter)  # the state lives in filterpy's filter
-    np.testing.assert_array_equal(kf._f.x[:, 0], kf.x)
+    assert isinstance(kf.filterpy_filter, KalmanFilter)  # the state lives in filterpy's filter
+    np.testing.assert_array_equal(kf.filterpy_filter.x[:, 0], kf.x)
 
 
 def test_float_gate_distance_matches_the_matrix_form() -> None:
@@ -233,8 +236,35 @@ def test_filter_arrays_built_on_read_and_assignments_seen():
     kf.set_state([1.0, 2.0, 0.3], np.diag([0.1, 0.2, 0.3]))
     kf.predict_floats(0.01, (0.5, 0.0, 0.1), (0.5, 0.0, 0.1), ((0.01, 0, 0), (0, 0.01, 0), (0, 0, 0.01)))
     x, P = kf.floats()
-    np.testing.assert_array_equal(kf._f.x[:, 0], x)
-    np.testing.assert_array_equal(kf._f.P, np.array(P))
-    kf._f.x = np.array([[3.0], [4.0], [0.5]])
-    kf._f.P = np.eye(3) * 2.0
+    np.testing.assert_array_equal(kf.filterpy_filter.x[:, 0], x)
+    np.testing.assert_array_equal(kf.filterpy_filter.P, np.array(P))
+    kf.filterpy_filter.x = np.array([[3.0], [4.0], [0.5]])
+    kf.filterpy_filter.P = np.eye(3) * 2.0
     assert kf.floats() == ((3.0, 4.0, 0.5), ((2.0, 0.0, 0.0), (0.0, 2.0, 0.0), (0.0, 0.0, 2.0)))
+
+
+def test_the_service_core_flies_without_importing_filterpy() -> None:
+    """filterpy (and SciPy's stats, ~0.5 s of start-up) is imported only when a filter's
+    ``filterpy_filter`` is asked for: the service's core is built and fuses and steps without it."""
+    import subprocess
+    import sys
+
+    script = (
+        "import sys\n"
+        "from autopilot.service.config import load_service_config\n"
+        "from autopilot.service.wiring import build_autopilot\n"
+        "from autopilot.estimation import Measurement, MeasurementKind\n"
+        "cfg = load_service_config(overrides={'recording.directory': '', 'telemetry.enabled': False})\n"
+        "core = build_autopilot(cfg)\n"
+        "for k in range(20):\n"
+        "    core.add_measurement(Measurement.of(MeasurementKind.POSITION, 0.01 * k, 1.0, 2.0))\n"
+        "    core.add_measurement(Measurement.of(MeasurementKind.HEADING, 0.01 * k, 0.1))\n"
+        "    core.step(0.01 * k + 0.005, 0.01)\n"
+        "assert core.step(0.3, 0.01).estimate is not None, 'the estimator did not start'\n"
+        "assert 'filterpy' not in sys.modules, 'filterpy imported by the core'\n"
+        "print('ok')\n")
+    out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=120,
+                         cwd=str(ROOT))
+    assert out.returncode == 0 and "ok" in out.stdout, out.stderr[-2000:]
+    kf = KinematicKF((1e-5, 1e-5, 1e-6), 0.01, 0.05)
+    assert type(kf.filterpy_filter).__mro__[2] is KalmanFilter   # the view, on demand

@@ -2,7 +2,9 @@
 velocity), innovation gating, and the asynchronous multi-rate ``StateEstimator`` the controller uses.
 
 The names below are imported on first use (PEP 562): a process that needs only the measurement
-types (the SITL, ``sim.noise``) does not pay for filterpy and SciPy's import.
+types (the SITL, ``sim.noise``) does not import the filters. No process imports filterpy (and
+SciPy's stats, about 0.5 s) until it asks a filter for its ``filterpy_filter``
+(``float_kalman.py``): the service never does.
 """
 
 from __future__ import annotations

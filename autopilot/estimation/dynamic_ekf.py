@@ -12,8 +12,8 @@ Measurements (linear in the state): DVL body velocity ``[u, v]`` (m/s) and yaw r
 The arithmetic is compiled (``estimation.kernels.ekf_predict`` on the model's kernels,
 ``autopilot.vehicle.kernels``: acceleration, Jacobian, RK4 step and its transition matrix; the
 estimator's only copy of the dynamics), and filterpy's Joseph-form update
-(``float_kalman.py``). A filterpy ``ExtendedKalmanFilter`` stands for the filter, its ``x`` and
-``P`` over the filter's block. Its ``predict()`` is linear (``x = F x``; docs/ardusub.md,
+(``float_kalman.py``). ``filterpy_filter`` is filterpy's ``ExtendedKalmanFilter`` over the
+filter's block (built on first use). Its ``predict()`` is linear (``x = F x``; docs/ardusub.md,
 Dependencies), which is why the mean is the RK4 step computed here. The same step on the numpy
 ``VehicleModel`` lives in tests/reference_models.py, the reference the kernels are tested against.
 """
@@ -23,11 +23,10 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-from filterpy.kalman import ExtendedKalmanFilter
 from numpy.typing import ArrayLike, NDArray
 
 from autopilot.estimation import kernels
-from autopilot.estimation.float_kalman import LazyStateArrays, LinearMeasurementFilter, Rows, Vector
+from autopilot.estimation.float_kalman import LinearMeasurementFilter, Rows, Vector
 from autopilot.estimation.measurements import MeasurementKind
 from autopilot.vehicle import kernels as model_kernels
 from autopilot.vehicle.model import VehicleModel
@@ -110,10 +109,6 @@ class FloatModel:
         return f[0:3], (f[3:6], f[6:9], f[9:12])
 
 
-class _LazyExtendedKalmanFilter(LazyStateArrays, ExtendedKalmanFilter):  # type: ignore[misc]
-    """filterpy's ``ExtendedKalmanFilter`` with ``x`` and ``P`` over the filter's block."""
-
-
 class DynamicEKF(LinearMeasurementFilter):
     """EKF on body FRD velocity ``[u (m/s), v (m/s), r (rad/s)]`` driven by the body wrench.
 
@@ -122,6 +117,8 @@ class DynamicEKF(LinearMeasurementFilter):
     its own when None); the ``*_floats`` methods take and give plain floats, the others arrays.
     """
 
+    FILTERPY_CLASS = "ExtendedKalmanFilter"
+
     def __init__(self, model: VehicleModel, process_variance: tuple[float, ...],
                  period: float, buffer: Array | None = None, offset: int = 0) -> None:
         self.model = model
@@ -129,7 +126,7 @@ class DynamicEKF(LinearMeasurementFilter):
         self.params = model_kernels.model_params(model)
         self._q_rate = tuple((np.asarray(process_variance, dtype=float) / period).tolist())
         self._wrap = False
-        self._attach(_LazyExtendedKalmanFilter(dim_x=3, dim_z=2), buffer, offset)
+        self._attach(buffer, offset)
         self.components = COMPONENTS
 
     # ---- prediction ---------------------------------------------------------------------------

@@ -54,9 +54,9 @@ and thruster lag, both health checks, the innovation, the gate distance and the 
 one per ``estimate_at`` (``kernels.estimate``) and one per ``set_input``. They work on one float64
 array holding both filters and the acting wrench, and one holding the input schedule; this class
 keeps what must stay Python: the measurement objects, outcomes, counters, streaks and logging.
-The filterpy filters' ``x`` and ``P`` read and write that array. The tests check the kernels
-against their plain functions and filterpy's predict/update and the numpy model (to 1e-9), and
-that the hot path never compiles (the kernels are warmed at import).
+The filters' filterpy views (``filterpy_filter``, built on first use) read and write that array.
+The tests check the kernels against their plain functions and filterpy's predict/update and the
+numpy model (to 1e-9), and that the hot path never compiles (the kernels are warmed at import).
 ``uuv-autopilot bench estimation`` times them.
 
 Measurement rates matter with the paper's noise: its process variances are per 0.01 s, so

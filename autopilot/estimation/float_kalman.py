@@ -13,16 +13,19 @@ measurements ``z = H x + v``, ``H`` rows of the identity:
 - filterpy's update in Joseph form: ``K = P H^T S^-1``, ``x' = x + K y``,
   ``P' = (I - K H) P (I - K H)^T + K R K^T`` (``kernels.joseph_update``).
 
-A filterpy object (``KalmanFilter`` / ``ExtendedKalmanFilter``) stands for each filter, its ``x``
-and ``P`` properties reading and writing the block (:class:`LazyStateArrays`), so filterpy's own
-methods and any caller see ordinary arrays. The tests compare the filters against filterpy's
-``predict`` / ``update`` on random runs (to 1e-9).
+Each filter's ``filterpy_filter`` is a filterpy object (``KalmanFilter`` / ``ExtendedKalmanFilter``)
+over the same block, its ``x`` and ``P`` properties reading and writing it (:class:`LazyStateArrays`),
+so filterpy's own methods and any caller see ordinary arrays. It is built on first use: importing
+filterpy imports SciPy's stats (about 0.5 s of every process's start), and the service's hot
+path never needs the object. The tests compare the filters against filterpy's ``predict`` /
+``update`` on random runs (to 1e-9).
 
 Units are those of the filter using them. Matrices handed out as floats are row tuples (``Rows``).
 """
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Mapping
 from typing import Any
 
@@ -78,34 +81,56 @@ class LazyStateArrays:
         buf[o + 3:o + 12] = np.asarray(value, dtype=float).reshape(9)
 
 
+@functools.cache
+def lazy_filterpy_class(name: str) -> type:
+    """filterpy's ``name`` (``KalmanFilter`` or ``ExtendedKalmanFilter``) with ``x`` and ``P``
+    over a filter block (:class:`LazyStateArrays` first); filterpy is imported here, once."""
+    from filterpy import kalman
+
+    base = getattr(kalman, name)
+    return type(f"Block{name}", (LazyStateArrays, base),
+                {"__doc__": f"filterpy's ``{name}`` with ``x`` and ``P`` over a filter block."})
+
+
 def _rows(a: ArrayLike, n: int) -> Rows:
     return tuple(map(tuple, np.asarray(a, dtype=float).reshape(n, n).tolist()))
 
 
 class LinearMeasurementFilter:
     """What the pose KF and the velocity EKF share: a filter block (module doc) in ``_buf`` from
-    ``_off``, a filterpy filter ``_f`` over it, linear measurements of some of its 3 components
-    (``components[kind]``) and the float and array APIs over the kernels. Subclasses call
-    ``_attach`` and set ``components`` and ``_wrap`` (True: component 2 is an angle kept in
-    [-pi, pi), and a 1-component innovation is wrapped)."""
+    ``_off``, linear measurements of some of its 3 components (``components[kind]``), the float
+    and array APIs over the kernels, and filterpy's view of it (:attr:`filterpy_filter`).
+    Subclasses call ``_attach``, name their filterpy class (``FILTERPY_CLASS``) and set
+    ``components`` and ``_wrap`` (True: component 2 is an angle kept in [-pi, pi), and a
+    1-component innovation is wrapped)."""
 
-    _f: Any
+    FILTERPY_CLASS = "KalmanFilter"
     _buf: Array
     _off: int
     _wrap: bool = False
+    _filterpy: Any = None
     components: Mapping[MeasurementKind, tuple[int, ...]]
 
-    def _attach(self, filt: LazyStateArrays, buffer: Array | None, offset: int) -> None:
-        """Keep the state in ``buffer[offset:offset+12]`` (a new block when None), starting from
-        the filterpy filter's initial ``x`` (0) and ``P`` (I)."""
+    def _attach(self, buffer: Array | None, offset: int) -> None:
+        """Keep the state in ``buffer[offset:offset+12]`` (a new block when None), starting as
+        filterpy's filters do: ``x`` = 0, ``P`` = I."""
         if buffer is None:
             buffer, offset = np.empty(kernels.BLOCK_SIZE), 0
         if buffer.dtype != np.float64 or not buffer.flags.c_contiguous or buffer.ndim != 1:
             raise ValueError("a filter block lives in a C-contiguous 1-D float64 array")
-        x, P = filt.x, filt.P
-        filt._buf, filt._off = buffer, offset
-        self._f, self._buf, self._off = filt, buffer, offset
-        filt.x, filt.P = x, P
+        buffer[offset:offset + kernels.BLOCK_SIZE] = _IDENTITY_BLOCK
+        self._buf, self._off = buffer, offset
+
+    @property
+    def filterpy_filter(self) -> Any:
+        """The filterpy filter (``FILTERPY_CLASS``, 3 states, 2-component measurements) whose ``x``
+        (3, 1) and ``P`` (3, 3) are this filter's block: reading gives copies, assigning (or
+        filterpy's own ``predict`` / ``update``) writes the state. Built on first use (module doc)."""
+        if self._filterpy is None:
+            f = lazy_filterpy_class(self.FILTERPY_CLASS)(dim_x=3, dim_z=2)
+            f._buf, f._off = self._buf, self._off   # after filterpy's __init__ set its own x, P
+            self._filterpy = f
+        return self._filterpy
 
     def _index(self, kind: MeasurementKind) -> tuple[int, int, int]:
         """(i, j, n): the components of ``kind`` (j = -1 for one) and their number."""

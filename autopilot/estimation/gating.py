@@ -20,16 +20,18 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import ArrayLike
-from scipy.stats import chi2
 
 from autopilot.estimation import kernels
 from autopilot.estimation.measurements import MeasurementKind
 
 
 def chi_square_threshold(probability: float, dof: int) -> float:
-    """The gate d2 below which a consistent innovation falls with ``probability`` (0 < p < 1)."""
+    """The gate d2 below which a consistent innovation falls with ``probability`` (0 < p < 1)
+    (for choosing a gate; SciPy is imported here, off every process's start)."""
     if not 0.0 < probability < 1.0:
         raise ValueError(f"probability must be in (0, 1), got {probability}")
+    from scipy.stats import chi2
+
     return float(chi2.ppf(probability, dof))
 
 

@@ -28,19 +28,18 @@ innovation is wrapped to [-pi, pi) and the heading state is kept in [-pi, pi) (`
 
 The prediction (``estimation.kernels.kf_predict``, with ``F`` used in its structured form
 ``I + g e_psi^T``) and filterpy's Joseph-form update (``float_kalman.py``) are compiled kernels
-on the filter's block; a filterpy ``KalmanFilter`` stands for the filter, its ``x`` and ``P``
-over that block. The tests check them against filterpy's ``predict(u, B, F, Q)`` /
+on the filter's block; ``filterpy_filter`` is filterpy's ``KalmanFilter`` over that block
+(built on first use). The tests check them against filterpy's ``predict(u, B, F, Q)`` /
 ``update(z, R, H)`` to 1e-9.
 """
 
 from __future__ import annotations
 
 import numpy as np
-from filterpy.kalman import KalmanFilter
 from numpy.typing import ArrayLike, NDArray
 
 from autopilot.estimation import kernels
-from autopilot.estimation.float_kalman import LazyStateArrays, LinearMeasurementFilter, Rows, Vector
+from autopilot.estimation.float_kalman import LinearMeasurementFilter, Rows, Vector
 from autopilot.estimation.measurements import MeasurementKind
 
 Array = NDArray[np.float64]
@@ -70,10 +69,6 @@ def pose_step(eta: ArrayLike, nu0: ArrayLike, nu1: ArrayLike, h: float) -> Array
     return np.array(pose_step_floats(floats(eta), floats(nu0), floats(nu1), h))
 
 
-class _LazyKalmanFilter(LazyStateArrays, KalmanFilter):  # type: ignore[misc]
-    """filterpy's ``KalmanFilter`` with ``x`` and ``P`` over the filter's block."""
-
-
 class KinematicKF(LinearMeasurementFilter):
     """KF on the NED pose; ``process_variance`` = ``q_eta`` (m^2, m^2, rad^2) per ``period`` s.
 
@@ -88,7 +83,7 @@ class KinematicKF(LinearMeasurementFilter):
         self._q_rate = tuple((np.asarray(process_variance, dtype=float) / period).tolist())
         self._tau_c = float(velocity_error_correlation_time)
         self._wrap = True
-        self._attach(_LazyKalmanFilter(dim_x=3, dim_z=2), buffer, offset)
+        self._attach(buffer, offset)
         self.components = COMPONENTS
 
     def set_state(self, eta: ArrayLike, P: ArrayLike) -> None:
