@@ -116,7 +116,10 @@ def _tracking_error(result: Any) -> float:
 
 
 def _vehicle_ms(service: Any) -> int:
-    return round(service.last_result.t * 1000.0)
+    """The vehicle's time now (ms): the newest stamp the service's clock took. (The last cycle's
+    time lags it under load, and a fix stamped there is refused as stale before the gate.)"""
+    latest = service.clock.latest
+    return round(max(service.last_result.t, latest.vehicle if latest is not None else 0.0) * 1000.0)
 
 
 @pytest.mark.timeout(120)
@@ -141,7 +144,7 @@ def test_spoofed_stamps_and_fixes_move_nothing(run_service, sitl_process, forger
         # Ten far positions at current stamps, at once: once past "re-initialise after 5 gated
         # fixes", latching the geofence.
         for k in range(10):
-            send(mavlink2.MAVLink_local_position_ned_message(_vehicle_ms(service) + k, 80.0, -60.0, 5.0,
+            send(mavlink2.MAVLink_local_position_ned_message(_vehicle_ms(service) + 1 + k, 80.0, -60.0, 5.0,
                                                              0, 0, 0))
         time.sleep(2.0)
         after = _counters(service)

@@ -34,6 +34,7 @@ mavlink:
 control:
   rate: 100.0                     # Hz on the vehicle's clock
   state_trigger: true             # a cycle runs once the state crossing its deadline is in (the timer as fallback)
+  state_spin: 0.0                 # s polled around an expected state instead of sleeping; 0 here: the vehicle's CPU is shared (video, BlueOS), 0.002 trims the latency for up to 10 % of a core
   controller: BB+BSMC             # KIN+DYN: CB|BB + SMC|SAT|BSMC
   gains: controller.yaml          # bundled config/ (or an absolute path, e.g. under /data)
   estimator: estimator_vehicle.yaml
