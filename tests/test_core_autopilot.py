@@ -165,12 +165,14 @@ def test_the_achieved_wrench_is_what_the_message_makes_arduSub_produce() -> None
     assert msg is not None and msg.get_type() == "MANUAL_CONTROL"
     sticks = np.array([msg.x, msg.y, msg.r]) / 1000.0
     assert np.allclose(np.array(r.setpoint.values), sticks, atol=5e-4 + 1e-12)
-    # recompute ArduSub's wrench from the integers on the wire
+    # recompute ArduSub's wrench from the integers on the wire: the RC overrides it makes of them
+    # (joystick.cpp, truncated to whole microseconds; autopilot/ardusub/sticks.py), mixed
     stage = core.output.stage
     from autopilot.allocation.ardusub import MixerInputs
-    g = stage.gain
-    thrusts = stage._thrusts_from_inputs(MixerInputs(yaw=sticks[2] * g, forward=sticks[0] * g,
-                                                     lateral=sticks[1] * g))
+    from autopilot.ardusub import sticks as stick_module
+    p = stick_module.StickParams(gain=stage.gain)
+    forward, lateral, yaw = ((stick_module.axis_pwm(v, p) - 1500) / 400.0 for v in (msg.x, msg.y, msg.r))
+    thrusts = stage._thrusts_from_inputs(MixerInputs(yaw=yaw, forward=forward, lateral=lateral))
     assert np.allclose(stage._matrix @ thrusts, r.setpoint.achieved_tau, atol=1e-9)
 
 

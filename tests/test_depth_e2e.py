@@ -4,7 +4,7 @@ SITL's truth.
 
 Bounds: after the dive's first 8 s of mission time, every truth depth lies within
 ``DEPTH_BOUND_M`` of the service's depth reference, in ``4dof`` (the service achieves ~0.03 m)
-and, in ``depth-hold``, an RMSE under 0.05 m once the dive has settled (after 20 s: ArduSub's
+and, in ``depth-hold``, an RMSE under 0.02 m once the dive has settled (after 20 s: ArduSub's
 ALT_HOLD holds the depth; the service's climb-rate sticks go through the same stick arithmetic as
 the SITL's, ``autopilot/ardusub/sticks.py``).
 """
@@ -72,5 +72,5 @@ def test_depth_hold_dives_on_the_reference_in_alt_hold(tmp_path: Path) -> None:
     err = z_ref[late] - z_true[late]
     print(f"depth-hold after 20 s: RMSE {np.sqrt(np.mean(err ** 2)):.3f} m, mean {np.mean(err):+.3f} m "
           f"(+: shallower than the reference), max |err| {np.max(np.abs(err)):.3f} m")
-    assert float(np.sqrt(np.mean(err ** 2))) < 0.05 and np.max(np.abs(err)) < 0.1
+    assert float(np.sqrt(np.mean(err ** 2))) < 0.02 and np.max(np.abs(err)) < 0.05
     assert z_true[-1] > 1.5

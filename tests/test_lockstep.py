@@ -326,10 +326,10 @@ def test_lockstep_flight_agrees_with_the_offline_run(tmp_path: Path) -> None:
     """Noise off, lock-stepped: the live flight's wrench is the offline run's (``sim.runner`` with
     the service's measurement schedule, as the demo's offline reference), once the SITL's
     thruster lag (0.1 s by default; the offline plant has none) is made negligible (1 ms, physics
-    at 1 kHz, 3-DOF plant). What remains is the SITL's whole-microsecond RC override (ArduSub's
-    rounding of MANUAL_CONTROL, 5 stick units at the pilot gain 0.5), which the offline output
-    model does not round, and the residual lag: a fraction of a newton, growing slowly in the
-    closed loop. With the default lag the two differ by ~9 N median (see the report of issue 12)."""
+    at 1 kHz, 3-DOF plant). Both truncate MANUAL_CONTROL to ArduSub's whole-microsecond RC
+    overrides (5 stick units at the pilot gain 0.5; ``core.output.manual_axis_mix``); what remains
+    is the residual lag, about 0.02 N median (0.2-0.5 N while the offline model mixed the sticks
+    unrounded). With the default lag the two differ by ~9 N median (see the report of issue 12)."""
     from autopilot.service.config import load_service_config
     from autopilot.service.wiring import build_autopilot
     from sim.runner import RunSetup, run_many
@@ -356,4 +356,4 @@ def test_lockstep_flight_agrees_with_the_offline_run(tmp_path: Path) -> None:
     d = np.abs(tau - offline[:n])
     print(f"live vs offline wrench: median {np.median(d, 0)}, max {d.max(0)} (N, N, N m)")
     assert np.all(d[:3] <= 1e-3 * (1.0 + np.abs(tau[:3]))), (tau[:3], offline[:3])
-    assert np.all(np.median(d, 0) < [0.3, 0.3, 0.05]), np.median(d, 0)
+    assert np.all(np.median(d, 0) < [0.1, 0.1, 0.02]), np.median(d, 0)

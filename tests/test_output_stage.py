@@ -285,3 +285,19 @@ def test_a_demand_crossing_zero_slowly_never_makes_the_sticks_alternate(allocato
     hover = np.array([0.05 * (-1) ** k for k in range(100)])
     xs = [roundtrip(stage.setpoint(allocator.allocate([f, 0.0, 0.0])).message).x for f in hover]
     assert max(xs) - min(xs) <= 20
+
+
+def test_the_manual_control_model_mixes_ardusubs_truncated_override() -> None:
+    """ArduSub turns MANUAL_CONTROL x, y, r into RC overrides truncated to whole microseconds
+    (joystick.cpp's constrain_int16): the output stage's model of the mix is that PWM's
+    norm_input, for every stick value and pilot gain, as the stick module (and the SITL) make it."""
+    from autopilot.ardusub import sticks
+    from autopilot.core.output import manual_axis_mix
+    from autopilot.jit import plain
+
+    for gain in (0.25, 0.33, 0.5, 0.7, 1.0):
+        p = sticks.StickParams(gain=gain)
+        for i in range(-1000, 1001):
+            want = (sticks.axis_pwm(i, p) - 1500) / 400.0
+            assert manual_axis_mix(i, gain) == want and plain(manual_axis_mix)(i, gain) == want
+    assert manual_axis_mix(3, 0.5) == 0.0 and manual_axis_mix(5, 0.5) == 1.0 / 400.0   # 1.2 us -> 1 us

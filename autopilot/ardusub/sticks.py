@@ -122,14 +122,22 @@ def _trunc_pwm(value: float) -> int:
 
 # --------------------------------------------------------------- MANUAL_CONTROL -> PWM
 def throttle_pwm(z: int, p: StickParams) -> int:
-    """ch3 (us) for MANUAL_CONTROL ``z`` (0..1000, 500 neutral)."""
+    """ch3 (us) for MANUAL_CONTROL ``z`` (0..1000, 500 neutral): ArduSub's
+    ``constrain_int16(z * throttleScale + throttleBase, 1100, 1900)``, throttleScale = 0.8 x the
+    pilot gain x JS_THR_GAIN and ``int16_t throttleBase = 1500 - 500 throttleScale`` (truncated)."""
     scale = MANUAL_THROTTLE_SCALE * p.gain * p.thr_gain
-    return _trunc_pwm(z * scale + (PWM_NEUTRAL - MANUAL_Z_NEUTRAL * scale))
+    return _trunc_pwm(z * scale + int(PWM_NEUTRAL - MANUAL_Z_NEUTRAL * scale))
+
+
+def axis_pwm(value: int, p: StickParams) -> int:
+    """ch4 / ch5 / ch6 (us) for MANUAL_CONTROL ``r`` / ``x`` / ``y`` (+-1000): ArduSub's
+    ``constrain_int16(v * rpyScale + rpyCenter, 1100, 1900)``, rpyScale = 0.4 x the pilot gain."""
+    return _trunc_pwm(value * MANUAL_RPY_SCALE * p.gain + PWM_NEUTRAL)
 
 
 def yaw_pwm(r: int, p: StickParams) -> int:
-    """ch4 (us) for MANUAL_CONTROL ``r`` (+-1000)."""
-    return _trunc_pwm(r * MANUAL_RPY_SCALE * p.gain + PWM_NEUTRAL)
+    """ch4 (us) for MANUAL_CONTROL ``r`` (+-1000): :func:`axis_pwm`."""
+    return axis_pwm(r, p)
 
 
 # --------------------------------------------------------------- PWM -> control values
@@ -261,10 +269,25 @@ def manual_z_for_throttle(throttle: float, p: StickParams) -> StickChoice:
 
 
 __all__ = [
-    "ACRO_YAW_P_DEFAULT", "PILOT_SPEED_DN_DEFAULT", "PILOT_SPEED_UP_DEFAULT", "THR_DZ_DEFAULT",
-    "StickChoice", "StickParams", "climb_rate_cms", "climb_rate_for_manual_z", "manual_r_for_yaw_rate",
-    "manual_throttle", "manual_z_for_climb_rate", "manual_z_for_throttle", "pilot_speed_dn",
+    "ACRO_YAW_P_DEFAULT",
+    "PILOT_SPEED_DN_DEFAULT",
+    "PILOT_SPEED_UP_DEFAULT",
+    "THR_DZ_DEFAULT",
+    "StickChoice",
+    "StickParams",
+    "axis_pwm",
+    "climb_rate_cms",
+    "climb_rate_for_manual_z",
+    "manual_r_for_yaw_rate",
+    "manual_throttle",
+    "manual_z_for_climb_rate",
+    "manual_z_for_throttle",
+    "pilot_speed_dn",
     "throttle_control",
-    "throttle_control_mid", "throttle_pwm", "yaw_angle", "yaw_pwm", "yaw_rate_for_manual_r",
+    "throttle_control_mid",
+    "throttle_pwm",
+    "yaw_angle",
+    "yaw_pwm",
+    "yaw_rate_for_manual_r",
     "yaw_rate_rad",
 ]

@@ -195,6 +195,18 @@ def _message_int(v: float, rc_message: bool) -> int:
 
 
 @jit
+def manual_axis_mix(i: int, gain: float) -> float:
+    """ArduSub's mixer input (``norm_input``, [-1, 1]) for MANUAL_CONTROL x, y or r = ``i``
+    (+-1000) at the pilot ``gain``: the RC override ``constrain_int16(i 0.4 gain + 1500)``, a float
+    truncated to whole microseconds (``autopilot.ardusub.sticks.axis_pwm``, joystick.cpp), then
+    ``(pwm - 1500) / 400``. At the gain 0.5 a microsecond is 5 stick units, and truncation drops
+    up to one: a bias of half a microsecond, which a model without it leaves in its wrench."""
+    pwm = int(i * rc.MANUAL_RPY_SCALE * gain + rc.PWM_NEUTRAL)
+    pwm = min(max(pwm, rc.PWM_MIN), rc.PWM_MAX)
+    return (pwm - rc.PWM_NEUTRAL) / rc.PWM_PER_UNIT
+
+
+@jit
 def mixer_stage_kernel(commands: Array, ok: bool, heave: bool, Z: float, A: Array, M: Array, z_table: Array,
                        out: Array) -> tuple[bool, bool, int, int, int, int]:
     """One MANUAL_CONTROL / RC override setpoint (module docstring) for an allocation's ESC
@@ -204,7 +216,8 @@ def mixer_stage_kernel(commands: Array, ok: bool, heave: bool, Z: float, A: Arra
     (the wrench's direction kept); the throttle input for Z (:func:`throttle_for_heave_kernel`)
     as the closest MANUAL_CONTROL z on ``z_table`` (:func:`stick_search`); the message integers
     (MANUAL_CONTROL x, y, r in +-1000, or the RC channels' PWM in us); the sticks at the message's
-    resolution and ArduSub's mix of them (times the gain) as thrusts and the achieved wrench
+    resolution and ArduSub's mix of them (the PWM it receives, or the whole-microsecond override
+    it makes of MANUAL_CONTROL's at the gain: :func:`manual_axis_mix`) as thrusts and the achieved wrench
     (N, N m, body FRD, on the k controlled axes) and heave force (N).
 
     ``out`` = [sent forward, lateral, yaw | thrusts (n) | achieved (k) | heave (1) | scratch
@@ -249,9 +262,15 @@ def mixer_stage_kernel(commands: Array, ok: bool, heave: bool, Z: float, A: Arra
     i_lateral = _message_int(x[1], rc_message)
     i_yaw = _message_int(x[2], rc_message)
     for r in range(3):
-        x[r] = round(x[r] / quantum) * quantum  # ArduSub mixes what it receives
+        x[r] = round(x[r] / quantum) * quantum  # the sticks the message carries
+    if rc_message:   # ArduSub mixes the PWM it receives
+        forward, lateral, yaw = x[0] * gain, x[1] * gain, x[2] * gain
+    else:            # ... or the whole-microsecond RC override it makes of MANUAL_CONTROL
+        forward = manual_axis_mix(i_forward, gain)
+        lateral = manual_axis_mix(i_lateral, gain)
+        yaw = manual_axis_mix(i_yaw, gain)
     thrusts = out[3:3 + n]
-    thrusts_of_mix(A, M, 0.0, 0.0, x[2] * gain, throttle, x[0] * gain, x[1] * gain, out[4 + n + k:], thrusts)
+    thrusts_of_mix(A, M, 0.0, 0.0, yaw, throttle, forward, lateral, out[4 + n + k:], thrusts)
     for j in range(k):
         acc = 0.0
         for i in range(n):

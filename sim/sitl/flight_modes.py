@@ -239,7 +239,7 @@ class StabilisedModes:
     def _norm(pwm: float) -> float:
         return (min(max(pwm, PWM_MIN), PWM_MAX) - PWM_NEUTRAL) / PWM_PER_UNIT
 
-    def _sticks(self) -> StickParams:
+    def stick_params(self) -> StickParams:
         """The stick handling's parameters from the current gains and pilot gain (cached)."""
         key = (self.gains, self.pilot_gain)
         if self._stick_key != key:
@@ -255,7 +255,7 @@ class StabilisedModes:
     def yaw_input(self, pwm: float) -> float:
         """The yaw stick angle (+-4500) for the yaw channel's pulse (us): ArduSub's
         ``pwm_to_angle_dz_trim`` with RC4_DZ times the pilot gain (``autopilot.ardusub.sticks``)."""
-        return float(yaw_angle(int(pwm), self._sticks()))
+        return float(yaw_angle(int(pwm), self.stick_params()))
 
     def climb_rate(self, throttle_pwm: float, failsafe: bool = False) -> float:
         """Sub::get_pilot_desired_climb_rate (cm/s, up) for the throttle pulse (us): RC3's bottom
@@ -263,7 +263,7 @@ class StabilisedModes:
         (``autopilot.ardusub.sticks``, shared with the service's ALT_HOLD output)."""
         if failsafe:
             return 0.0
-        p = self._sticks()
+        p = self.stick_params()
         return climb_rate_cms(throttle_control(int(throttle_pwm), p), p)
 
     # ----------------------------------------------------------------- update

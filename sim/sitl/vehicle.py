@@ -48,12 +48,11 @@ import numpy as np
 from numpy.typing import NDArray
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
+from autopilot.ardusub import sticks
 from autopilot.ardusub.identity import VEHICLE_AUTOPILOT, VEHICLE_MAV_TYPE
 from autopilot.ardusub.modes import GUIDED_FLAG_MODES, ArduSubMode, ardusub_mode_name, is_ardusub_mode
 from autopilot.ardusub.rc import (
     MANUAL_AXIS_INVALID,
-    MANUAL_RPY_SCALE,
-    MANUAL_THROTTLE_SCALE,
     MANUAL_XYR_LIMIT,
     MANUAL_Z_MAX,
     MANUAL_Z_MIN,
@@ -725,18 +724,14 @@ class SitlVehicle:
                 value = min(max(value, lo), hi)
             axes.append(value)
         x, y, z, r = axes
-        # ArduSub Sub::transform_manual_control_to_rc_override, gain = JS gain (default 0.5).
-        gain = self.config.pilot_gain
-        rpy_scale = MANUAL_RPY_SCALE * gain
-        throttle_scale = MANUAL_THROTTLE_SCALE * gain
-        channels = {
-            RC_THROTTLE: PWM_NEUTRAL + (z - MANUAL_Z_NEUTRAL) * throttle_scale,
-            RC_YAW: PWM_NEUTRAL + r * rpy_scale,
-            RC_FORWARD: PWM_NEUTRAL + x * rpy_scale,
-            RC_LATERAL: PWM_NEUTRAL + y * rpy_scale,
-        }
+        # ArduSub Sub::transform_manual_control_to_rc_override (joystick.cpp), gain = JS gain
+        # (default 0.5): each channel constrain_int16'd, a float truncated to whole microseconds,
+        # with the arithmetic the service's ALT_HOLD output inverts (autopilot/ardusub/sticks.py)
+        p = self.flight_modes.stick_params()
+        channels = {RC_THROTTLE: sticks.throttle_pwm(z, p), RC_YAW: sticks.axis_pwm(r, p),
+                    RC_FORWARD: sticks.axis_pwm(x, p), RC_LATERAL: sticks.axis_pwm(y, p)}
         for ch, value in channels.items():
-            self._overrides[ch] = (int(min(max(round(value), PWM_MIN), PWM_MAX)), self.t)
+            self._overrides[ch] = (value, self.t)
         self._pilot_input()
 
     def _on_rc_override(self, msg: mavlink.MAVLink_message) -> None:
