@@ -244,6 +244,19 @@ def test_forward_and_yaw_sticks_give_the_vectored_pattern(vehicle, gcs) -> None:
     np.testing.assert_array_equal(vehicle.pwm, [1400, 1600, 1400, 1600, 1500, 1500])
 
 
+def test_manual_control_becomes_ardusubs_truncated_rc_overrides(vehicle, gcs) -> None:
+    """ArduSub's joystick.cpp: each channel constrain_int16(stick x scale + base), a float
+    truncated to whole microseconds (not rounded), the throttle scaled by JS_THR_GAIN too."""
+    arm(vehicle, gcs)
+    send(vehicle, gcs, lambda mav: mav.manual_control_send(1, 7, -7, 307, 3, 0))
+    # x 7 * 0.2 = 1.4 us -> 1501; y -1.4 us -> 1498.6 -> 1498; z (307 - 500) * 0.4 = -77.2 -> 1422;
+    # r 0.6 us -> 1500
+    assert [vehicle.rc_channel(ch) for ch in (5, 6, 3, 4)] == [1501, 1498, 1422, 1500]
+    send(vehicle, gcs, lambda mav: mav.param_set_send(1, 1, b"JS_THR_GAIN", 2.0, 9))
+    send(vehicle, gcs, lambda mav: mav.manual_control_send(1, 0, 0, 600, 0, 0))
+    assert vehicle.rc_channel(3) == 1580   # 1500 + 100 * 0.8 * 0.5 * 2
+
+
 def test_sticks_ignored_when_disarmed_or_from_another_sysid(vehicle, gcs) -> None:
     send(vehicle, gcs, _forward)
     run(vehicle, gcs, 0.1)

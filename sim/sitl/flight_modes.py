@@ -122,6 +122,7 @@ class ArduSubGains:
     throttle_deadzone: float = THR_DZ_DEFAULT  # THR_DZ (control_in units, 0..1000)
     surface_depth_cm: float = -10.0            # SURFACE_DEPTH (cm, altitude)
     wpnav_speed_up: float = 250.0              # WPNAV_SPEED_UP cm/s (SURFACE's climb rate)
+    throttle_gain: float = 1.0                 # JS_THR_GAIN (joystick.cpp's throttleScale factor)
 
     @property
     def speed_dn(self) -> float:
@@ -133,6 +134,7 @@ GAIN_PARAMS: dict[str, str] = {
     "PILOT_SPEED_UP": "pilot_speed_up", "PILOT_SPEED_DN": "pilot_speed_dn",
     "PILOT_ACCEL_Z": "pilot_accel_z", "THR_DZ": "throttle_deadzone", "ACRO_YAW_P": "acro_yaw_p",
     "WPNAV_SPEED_UP": "wpnav_speed_up", "SURFACE_DEPTH": "surface_depth_cm",
+    "JS_THR_GAIN": "throttle_gain",
 }
 """ArduSub parameter -> the ``ArduSubGains`` field it sets (sim/sitl/ardusub_params.py)."""
 
@@ -244,7 +246,8 @@ class StabilisedModes:
         key = (self.gains, self.pilot_gain)
         if self._stick_key != key:
             g = self.gains
-            self._stick_params = StickParams(gain=self.pilot_gain, pilot_speed_up=g.pilot_speed_up,
+            self._stick_params = StickParams(gain=self.pilot_gain, thr_gain=g.throttle_gain,
+                                             pilot_speed_up=g.pilot_speed_up,
                                              pilot_speed_dn=g.pilot_speed_dn,
                                              thr_dz=round(min(max(g.throttle_deadzone, 0.0), 400.0)),
                                              acro_yaw_p=g.acro_yaw_p)
