@@ -60,8 +60,10 @@ class FakeVehicle:
             mavlink2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | mavlink2.MAV_MODE_FLAG_SAFETY_ARMED,
             MANUAL, mavlink2.MAV_STATE_ACTIVE, 3))
 
-    def fly(self, seconds: float, k0: int = 0, states: bool = True) -> int:
-        """Serve ``seconds`` s of wall time from stamp k0 * 10 ms; returns the next k."""
+    def fly(self, seconds: float, k0: int = 0, states: bool = True, phase_ms: int = 0,
+            every: int = 1) -> int:
+        """Serve ``seconds`` s of wall time from stamp k0 * 10 ms; returns the next k. ``every``
+        > 1 sends the state every that many ticks, stamped ``phase_ms`` after the tick's time."""
         t0 = time.monotonic()
         k = k0
         last_hb = -math.inf
@@ -74,9 +76,9 @@ class FakeVehicle:
             if now - last_hb >= 0.5:
                 last_hb = now
                 self.heartbeat()
-            if states:
-                ms = k * 10
-                t = k * PERIOD
+            if states and k % every == 0:
+                ms = k * 10 + phase_ms
+                t = ms / 1000.0
                 self.send(mavlink2.MAVLink_attitude_message(ms, 0.0, 0.0, 0.05 * t, 0.0, 0.0, 0.05))
                 if k % 2 == 0:
                     self.send(mavlink2.MAVLink_local_position_ned_message(
@@ -109,7 +111,7 @@ def _record_cycles(service: Any) -> list[tuple[float, float, int, int]]:
     return seen
 
 
-def _fly(state_trigger: bool, silent_s: float = 0.0
+def _fly(state_trigger: bool, silent_s: float = 0.0, phase_ms: int = 0, every: int = 1
          ) -> tuple[list[tuple[float, float, int, int]], FakeVehicle, Any, int]:
     with udp_socket() as sock:
         sock.setblocking(False)
@@ -126,7 +128,7 @@ def _fly(state_trigger: bool, silent_s: float = 0.0
             time.sleep(0.01)
         assert vehicle.peer is not None, "the service sent nothing"
         try:
-            k = vehicle.fly(8.0)
+            k = vehicle.fly(8.0, phase_ms=phase_ms, every=every)
             mark = len(seen)
             if silent_s:
                 vehicle.fly(silent_s, k, states=False)
@@ -161,6 +163,23 @@ def test_each_state_is_answered_without_waiting_for_the_timer() -> None:
     # (the others: more datagrams waited, or the state came over half a period early)
     print(f"run from the datagram: {stats.from_datagram} of {stats.state_triggered}")
     assert stats.from_datagram > stats.state_triggered // 2
+
+
+@pytest.mark.integration
+def test_a_stream_half_a_period_out_of_phase_is_answered_by_the_cycle_that_holds_it() -> None:
+    """ATTITUDE at 50 Hz stamped 5 ms after every second 100 Hz deadline (ArduSub's streams keep
+    the phase of their request): the cycle whose period holds the stamp waits for it and runs
+    with it. (A fixed half-period grace raced these states and the timer won about one in
+    seventy, on the relay bench.)"""
+    seen, _, service, _ = _fly(state_trigger=True, phase_ms=5, every=2)
+    t_end = seen[-1][0]
+    due = [(t, stamp) for t, stamp, *_ in seen
+           if t > t_end - 3.0 and round(t / PERIOD) % 2 == 0]   # a stamp at t + 5 ms is due
+    assert len(due) > 100, f"only {len(due)} cycles with a state due in the last 3 s"
+    share = sum(1 for t, stamp in due if stamp >= t + 0.005 - STAMP_TOLERANCE_S) / len(due)
+    print(f"out of phase: {100 * share:.0f} % of the cycles with a state due ran with it; "
+          f"state-triggered {service.stats.state_triggered}, timer {service.stats.timer_triggered}")
+    assert share > 0.9, f"only {100 * share:.0f} % of the cycles with a state due ran with it"
 
 
 @pytest.mark.integration
