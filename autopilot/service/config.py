@@ -38,7 +38,7 @@ from autopilot.estimation import EstimatorConfig, load_estimator_config
 from autopilot.guidance import ReferencePath, depth_profile_of, load_path
 from autopilot.link.transport import LinkSettings
 from autopilot.service.gcs import GCS_TIMEOUT_DEFAULT, LOSS_ACTIONS, GcsSettings, parse_host_port
-from autopilot.service.scheduler import LOCKSTEP_TIMEOUT_S
+from autopilot.service.scheduler import LOCKSTEP_TIMEOUT_S, STATE_SPIN_S
 from autopilot.service.streams import DEFAULT_MIN_RATES
 from autopilot.telemetry.publisher import TelemetrySettings
 from autopilot.vehicle import VehicleModel, load_vehicle
@@ -140,7 +140,7 @@ class ServiceConfig:
     """``control.state_trigger``: a cycle runs as soon as the state sample crossing its deadline
     has been handled, the timer as the fallback (``autopilot.service.scheduler``); false: on the
     timer only (the loop before issue 12, kept for comparison: ``sim.bench.service_loop``)."""
-    state_spin: float = 0.002
+    state_spin: float = STATE_SPIN_S
     """``control.state_spin`` (s, local; 0 = off): the loop polls its socket for this window
     around an expected state sample instead of sleeping through it, so the state -> setpoint
     path starts on a warm CPU (``autopilot.service.scheduler``, "Warm for the state"); it costs
@@ -245,7 +245,7 @@ def service_config_from_mapping(data: Mapping[str, Any], source: str) -> Service
     rate = ctl.take_float("rate", 100.0, min=1.0, max=1000.0)
     state_trigger = ctl.take_bool("state_trigger", True)
     realtime_priority = ctl.take_int("realtime_priority", 0, min=0, max=99)
-    state_spin = ctl.take_float("state_spin", 0.002, min=0.0, max=0.05)
+    state_spin = ctl.take_float("state_spin", STATE_SPIN_S, min=0.0, max=0.05)
     controller = ctl.take_str("controller", "BB+BSMC")
     gains_file = _resolve(ctl.take_str("gains", "controller.yaml"))
     if controller not in controller_names():

@@ -125,6 +125,9 @@ LOCKSTEP_FORWARD_SLACK_S = 0.05
 MAX_DRAIN_YIELDS = 64
 """At most this many event-loop turns to read datagrams already waiting before a cycle."""
 
+STATE_SPIN_S = 0.002
+"""The default ``control.state_spin`` window (local s): module doc, "Warm for the state"."""
+
 STATE_SPIN_LEAD = 0.25
 """The spin for an expected state starts this share of the window before its moment."""
 
@@ -449,9 +452,10 @@ class ControlScheduler:
         return (start, stop) if stop > start else None
 
     async def _spin(self, t: float, until: float) -> None:
-        """Poll the socket until the state crossing ``t`` has been handled (a datagram may run the
-        cycle meanwhile: :meth:`datagram_done`) or local ``until``; the CPU is yielded between
-        polls, and the event loop turns whenever a datagram waits."""
+        """Poll the socket until the state (in lockstep: the step) crossing ``t`` has been
+        handled (a datagram may run the cycle meanwhile: :meth:`datagram_done`) or local
+        ``until``; the CPU is yielded between polls, and the event loop turns whenever a datagram
+        waits. Both spins, for an expected state and for the lock-stepped SITL's step."""
         pending = self.inbound_pending
         assert pending is not None
         self._target = t
@@ -616,15 +620,10 @@ class ControlScheduler:
         period = self.period
         fallback = time.monotonic() + (self.lockstep_timeout if last_triggered else period)
         pending = self.inbound_pending
-        if not self._crossed(t_next) and last_triggered and pending is not None:
-            # the SITL answers within a millisecond or two: poll for its step (yielding the
-            # CPU) before sleeping in the event loop, whose wake-up costs more than the wait
-            spin_end = time.monotonic() + self.lockstep_spin
-            while not self._crossed(t_next) and time.monotonic() < spin_end:
-                if pending():
-                    await asyncio.sleep(0)   # the loop reads it (its SYSTEM_TIME crosses t_next)
-                else:
-                    os.sched_yield()
+        if not self._crossed(t_next) and last_triggered and pending is not None and self.lockstep_spin > 0:
+            # the SITL answers within a millisecond or two: poll for its step (its SYSTEM_TIME
+            # crosses t_next) before sleeping in the event loop, whose wake-up costs more
+            await self._spin(t_next, time.monotonic() + self.lockstep_spin)
         if self._crossed(t_next):
             await asyncio.sleep(0)
         else:
