@@ -216,20 +216,19 @@ class LockstepClock(VehicleClock):
     @property
     def rate(self) -> float:
         """Vehicle s per local s over about the last second (the fitted rate before that)."""
-        samples = self._samples
-        if len(samples) < 2:
+        locals_, vehicles = self._locals, self._vehicles
+        if len(locals_) < 2:
             return self._rate
-        last = samples[-1]
+        last_local, last_vehicle = locals_[-1], vehicles[-1]
         recent = self._recent
-        if recent is not None and 0.0 <= last.local - recent[0] < self.RATE_REFRESH_S:
+        if recent is not None and 0.0 <= last_local - recent[0] < self.RATE_REFRESH_S:
             return recent[1]
         rate = self._rate
-        first = bisect.bisect_left(samples, last.local - self.RATE_WINDOW_S, key=lambda c: c.local)
-        s = samples[first]
-        span = last.local - s.local
-        if span >= 0.2 * self.RATE_WINDOW_S and last.vehicle > s.vehicle:
-            rate = (last.vehicle - s.vehicle) / span
-        self._recent = (last.local, rate)
+        first = bisect.bisect_left(locals_, last_local - self.RATE_WINDOW_S)
+        span = last_local - locals_[first]
+        if span >= 0.2 * self.RATE_WINDOW_S and last_vehicle > vehicles[first]:
+            rate = (last_vehicle - vehicles[first]) / span
+        self._recent = (last_local, rate)
         return rate
 
 
