@@ -3,10 +3,10 @@
 from __future__ import annotations
 
 import math
-from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import ROOT
 from filterpy.kalman import KalmanFilter
 from scipy.stats import chi2
 
@@ -19,8 +19,6 @@ from autopilot.estimation.gating import (
 from autopilot.estimation.kinematic_kf import KinematicKF, pose_step, pose_step_floats
 from autopilot.estimation.measurements import MeasurementKind
 from autopilot.vehicle.model import load_vehicle, wrap_angle, wrap_angle_float
-
-ROOT = Path(__file__).resolve().parents[1]
 
 K = MeasurementKind
 
