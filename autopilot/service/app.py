@@ -96,6 +96,7 @@ class CompanionService:
         self._reboots_seen = 0
         self._next_supervise = -math.inf          # lockstep: vehicle s of the next supervise()
         self._next_heartbeat = -math.inf          # lockstep: vehicle s of our next HEARTBEAT
+        self._next_status = -math.inf             # lockstep: vehicle s of the next status sample
         if config.lockstep:  # the first setpoint steps the SITL: configure it first
             self.scheduler.ready = lambda: self.session.link_up
             self.session.on_state = self._lockstep_state
@@ -275,6 +276,11 @@ class CompanionService:
         self.stats.lateness.append(lateness)
         self.stats.compute.append(compute)
         self.reporter.cycle(result, lateness, compute)
+        if self.config.lockstep and (t >= self._next_status or t < self._next_status - 2.0):
+            # the 1 Hz status on vehicle time, after the setpoint: a lock-stepped flight faster
+            # than real time got one status in its first wall second and none later
+            self._next_status = math.floor(t + 1e-6) + 1.0
+            self._publish_status(t)
 
     def status(self, t: float) -> StatusSample:
         """The status sample at vehicle time t (s): mode, failsafe causes, counters, loop timing."""
@@ -343,10 +349,15 @@ class CompanionService:
                 if self._telemetry_warning is not None and self.session.vehicle is not None:
                     self.session.statustext(self._telemetry_warning, mavlink2.MAV_SEVERITY_WARNING)
                     self._telemetry_warning = None
-                sample = self.status(self._vehicle_time(now))
-                self.reporter.status(sample)
-                log.debug("status %s", sample)
+                if not (lockstep and self.clock.synced):   # lockstep: the cycles publish it (_cycle)
+                    self._publish_status(self._vehicle_time(now))
             await self._sleep(CHECK_PERIOD_S)
+
+    def _publish_status(self, t: float) -> None:
+        """The status sample at vehicle time ``t`` (s) to the telemetry and the channels."""
+        sample = self.status(t)
+        self.reporter.status(sample)
+        log.debug("status %s", sample)
 
     async def _sleep(self, seconds: float) -> None:
         """Sleep ``seconds`` (local time) or until stopped; 0 still yields to the event loop."""
