@@ -356,7 +356,10 @@ def test_silent_gcs_neutral_quiet_and_the_sitl_gcs_failsafe_disarms(sitl_process
         # lost after gcs_timeout (1 s) of silence since the last heartbeat, not before
         assert t_lost - last_beat >= 0.95, t_lost - last_beat
         assert t_lost - t_silent <= 2.0, t_lost - t_silent
-        assert service.phase is Mode.HELD and service.gcs.quiet
+        assert service.gcs.quiet
+        # the core's mode follows the hold reason at its next step (one 100 Hz cycle; slack for
+        # a loaded machine, where the test thread can read between the two)
+        wait_until(lambda: service.phase is Mode.HELD, 0.5, "the held phase")
         assert ("gcs", "lost") in [(n, c) for n, c, _ in events]
         # ArduSub's own failsafe sees the loss: the SITL warns and disarms (FS_GCS_ENABLE 2)
         texts: list[str] = []
