@@ -3,8 +3,10 @@
 One :class:`MavlinkEndpoint` owns one UDP socket and one ``pymavlink.dialects.v20.ardupilotmega``
 ``MAVLink`` object (its own parser state, sequence number, signing state and our own
 ``srcSystem``/``srcComponent``): nothing here touches mavutil or the process-wide ``MAVLINK20``
-switch. Parsing uses ``parse_buffer`` with ``robust_parsing = True``, one datagram at a time; the
-parser is reset at every datagram boundary, so a truncated datagram never swallows the next one.
+switch. A datagram that is a run of whole MAVLink 2 packets is framed from the headers and each
+packet decoded by pymavlink's ``decode``; anything else goes through ``parse_buffer`` with
+``robust_parsing = True``, one datagram at a time, the parser reset at every datagram boundary, so
+a truncated datagram never swallows the next one.
 
 What is received is filtered, in order, and every drop is counted (:class:`LinkCounters`):
 
@@ -67,6 +69,7 @@ MAVLinkMessage: TypeAlias = mavlink2.MAVLink_message  # pymavlink is untyped: An
 MessageCallback = Callable[[MAVLinkMessage], None]
 
 _MARKERS = (mavlink2.PROTOCOL_MARKER_V2, mavlink2.PROTOCOL_MARKER_V1)
+_V2_MIN_PACKET = mavlink2.HEADER_LEN_V2 + 2   # header and CRC: a MAVLink 2 packet of no payload
 _WARN_INTERVAL_S = 5.0
 
 
@@ -361,18 +364,58 @@ class MavlinkEndpoint(asyncio.DatagramProtocol):
                        data[5] if data[0] == mavlink2.PROTOCOL_MARKER_V2 else data[3],
                        self.vehicle_sysid, c.wrong_sysid)
             return
+        messages: list[MAVLinkMessage] = []
         try:
-            messages = self.mav.parse_buffer(data) or ()
+            framed = self._whole_packets(data)
+            messages = self._parse_robust(data) if framed is None else framed
         except Exception as exc:  # pymavlink raising despite robust parsing: count, never crash
             c.bad_packets += 1
             self._warn("parser", "MAVLink parser error: %s", exc)
-            messages = ()
-        if self.mav.buf_len() > 0:
-            c.truncated += 1
-            c.bad_packets += 1
-        self._reset_parser()
+            self._reset_parser()
         for msg in messages:
             self._accept(msg, addr)
+
+    def _whole_packets(self, data: bytes) -> list[MAVLinkMessage] | None:
+        """The datagram's messages when it is exactly a run of whole MAVLink 2 packets (what
+        ArduSub, a router and the SITL send): each packet framed from its header and given to
+        pymavlink's ``decode`` (CRC, signature, payload: the same checks as its parser, without the
+        byte-at-a-time framing, about a fifth of a state datagram's parse); a packet ``decode``
+        refuses becomes the BAD_DATA message the parser makes of it. None for anything else (a
+        MAVLink 1 packet, bytes between packets, a truncated tail, unknown incompat flags): the
+        parser then takes the whole datagram (:meth:`_parse_robust`)."""
+        bounds: list[tuple[int, int]] = []
+        i, end = 0, len(data)
+        while i < end:   # the framing first, whole: decoding has effects (signing's replay state)
+            if end - i < _V2_MIN_PACKET or data[i] != mavlink2.PROTOCOL_MARKER_V2:
+                return None
+            flags = data[i + 2]
+            if flags & ~mavlink2.MAVLINK_IFLAG_SIGNED:
+                return None
+            size = _V2_MIN_PACKET + data[i + 1] + (
+                mavlink2.MAVLINK_SIGNATURE_BLOCK_LEN if flags else 0)
+            if i + size > end:
+                return None
+            bounds.append((i, i + size))
+            i += size
+        out: list[MAVLinkMessage] = []
+        decode = self.mav.decode
+        for start, stop in bounds:
+            packet = bytearray(data[start:stop])
+            try:
+                out.append(decode(packet))
+            except mavlink2.MAVError as exc:
+                out.append(mavlink2.MAVLink_bad_data(packet, exc.message))
+        return out
+
+    def _parse_robust(self, data: bytes) -> list[MAVLinkMessage]:
+        """pymavlink's robust parser over one datagram (a truncated tail is counted and
+        dropped); the parser is reset after it."""
+        messages = self.mav.parse_buffer(data) or []
+        if self.mav.buf_len() > 0:
+            self.counters.truncated += 1
+            self.counters.bad_packets += 1
+        self._reset_parser()
+        return messages
 
     RELOCK_AFTER_S = 10.0
     """udpin, unsigned: after this long without a packet from the locked vehicle address, the
