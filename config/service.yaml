@@ -37,6 +37,7 @@ control:
   water_density: 997.0            # kg/m^3 for the pressure depth: fresh 997, sea about 1025
   surface_pressure: null          # Pa at the surface; null = the first pressure samples (start at the surface)
   realtime_priority: 0            # 1..99: the loop's thread under SCHED_FIFO (Linux, root or CAP_SYS_NICE); 0 = the OS's scheduling
+  cpu_wake_latency: null          # s: hold the CPUs to idle states this quick to leave while running (Linux PM QoS, needs root); 0 = polling idle; null = no request
 
 output:
   kind: ardusub-manual            # ardusub-manual | ardusub-rc | ardusub-passthrough | ardusub-guided

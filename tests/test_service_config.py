@@ -38,6 +38,7 @@ def test_bundled_config_loads_with_the_documented_defaults() -> None:
     assert cfg.telemetry.listen == ("tcp/127.0.0.1:7447",) and cfg.telemetry.mode == "peer"
     assert cfg.mission_path == "paper_circle" and cfg.mission_frame == "absolute"
     assert cfg.link.signing_key is None
+    assert cfg.cpu_wake_latency is None   # no PM QoS request unless asked for
 
 
 # (dotted key to set, value, the key the error must name)
@@ -108,6 +109,9 @@ BAD: list[tuple[str, Any, str]] = [
     ("recording.tlog", "no", "recording.tlog"),
     ("recording.cycle_log", None, "recording.cycle_log"),
     ("recording.format", "npz", "recording.format"),
+    ("control.cpu_wake_latency", -1e-6, "control.cpu_wake_latency"),
+    ("control.cpu_wake_latency", "0", "control.cpu_wake_latency"),
+    ("control.cpu_wake_latency", float("nan"), "control.cpu_wake_latency"),
 ]
 
 

@@ -46,6 +46,7 @@ from autopilot.link.tlog import TlogWriter
 from autopilot.link.transport import MavlinkEndpoint
 from autopilot.service.commands import CommandAnnouncer, SecurityNotices
 from autopilot.service.config import ServiceConfig
+from autopilot.service.cpu_latency import CpuLatencyRequest
 from autopilot.service.cycle_log import CycleLog
 from autopilot.service.gcs import GcsLink, build_gcs_link
 from autopilot.service.reporting import CYCLE_COLUMNS, Reporter
@@ -107,6 +108,7 @@ class CompanionService:
         self.gcs: GcsLink | None = build_gcs_link(self)
         self.announcer = CommandAnnouncer(self.session.statustext)  # <= 1 STATUSTEXT/s on commands
         self.security = SecurityNotices(config, self.session.statustext)
+        self._cpu_latency: CpuLatencyRequest | None = None   # control.cpu_wake_latency, while running
 
     # -- what the parts know, for callers and tests ------------------------------------------
 
@@ -434,6 +436,8 @@ class CompanionService:
         # flight only walks what the cycles allocate, not the whole heap (a full one costs ms).
         gc.freeze()
         self._realtime()
+        if self.config.cpu_wake_latency is not None:
+            self._cpu_latency = CpuLatencyRequest.hold(self.config.cpu_wake_latency)
         tasks = [asyncio.create_task(self._heartbeat_task(), name="heartbeat"),
                  asyncio.create_task(self._supervisor_task(), name="supervisor"),
                  asyncio.create_task(self.scheduler.run(self._cycle, self._stop.is_set, self._sleep),
@@ -508,6 +512,9 @@ class CompanionService:
 
     def _close(self) -> None:
         gc.unfreeze()   # what the run froze is collectable again (a process that goes on)
+        if self._cpu_latency is not None:
+            self._cpu_latency.close()
+            self._cpu_latency = None
         self.announcer.close()
         self.scheduler.close()
         if self.gcs is not None:

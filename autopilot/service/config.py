@@ -152,6 +152,12 @@ class ServiceConfig:
     CAP_SYS_NICE; refused with a warning otherwise), as ArduPilot runs its own main loop on
     Linux boards: the cycle then preempts ordinary processes the moment its datagram or timer
     wakes it. Only the loop's thread: the recorder, telemetry and Zenoh threads stay ordinary."""
+    cpu_wake_latency: float | None = None
+    """``control.cpu_wake_latency`` (s; None, the default: no request): while the service runs it
+    asks the kernel to keep every CPU out of idle states slower than this to leave (Linux PM QoS,
+    ``autopilot.service.cpu_latency``; needs root, refused with a warning otherwise). A core that
+    went idle between two cycles runs the next state datagram about three times slower on our
+    machines (docs/performance.md, "Idle cores"); 0 keeps the cores polling, at the cost of power."""
     lockstep: bool = False
     """``sitl.lockstep``: the vehicle is a lock-stepped SITL (``sim --lockstep``) whose time is
     driven by our setpoints: cycles are triggered by its steps, its stamps are checked against the
@@ -245,6 +251,9 @@ def service_config_from_mapping(data: Mapping[str, Any], source: str) -> Service
     rate = ctl.take_float("rate", 100.0, min=1.0, max=1000.0)
     state_trigger = ctl.take_bool("state_trigger", True)
     realtime_priority = ctl.take_int("realtime_priority", 0, min=0, max=99)
+    wake_raw = ctl.take_raw("cpu_wake_latency", None)
+    cpu_wake_latency = None if wake_raw is None else ctl.take_float("cpu_wake_latency", wake_raw,
+                                                                    min=0.0, max=1.0)
     state_spin = ctl.take_float("state_spin", STATE_SPIN_S, min=0.0, max=0.05)
     controller = ctl.take_str("controller", "BB+BSMC")
     gains_file = _resolve(ctl.take_str("gains", "controller.yaml"))
@@ -372,6 +381,7 @@ def service_config_from_mapping(data: Mapping[str, Any], source: str) -> Service
         vehicle_model=model, path=path, gcs=gcs, min_rates=min_rates, depth=depth,
         record_mcap=record_mcap, foxglove=foxglove, lockstep=lockstep, lockstep_timeout=lockstep_timeout,
         state_trigger=state_trigger, state_spin=state_spin, realtime_priority=realtime_priority,
+        cpu_wake_latency=cpu_wake_latency,
     )
 
 

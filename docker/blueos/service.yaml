@@ -43,6 +43,7 @@ control:
   water_density: 997.0            # kg/m^3: fresh 997; set about 1025 for sea water
   surface_pressure: null          # Pa; null = the first samples (start the extension at the surface)
   realtime_priority: 0            # 1..99: the loop under SCHED_FIFO (BlueOS extensions run as root); 0 = off
+  cpu_wake_latency: null          # s: hold the CPUs to idle states this quick to leave while running (BlueOS extensions run as root; it costs power); 0 = polling idle; null = no request
 
 output:
   kind: ardusub-manual            # ardusub-manual | ardusub-rc | ardusub-passthrough | ardusub-guided

@@ -40,6 +40,9 @@ Issue 12 (``main``'s default: ``--only answer,relay,1khz,demo``), each pair meas
   and with state-triggered cycles, back to back;
 - ``1khz``: the service at ``control.rate`` 1000 against the SITL at real time, the share of
   missed cycles (gaps in ``cycles.csv``) and the lateness;
+- ``relay`` and ``1khz`` again with each tuning asked for, a row each: ``--realtime-priority``
+  (SCHED_FIFO) and ``--cpu-wake-latency`` (the PM QoS request, ``control.cpu_wake_latency``; 0 s
+  by default where ``/dev/cpu_dma_latency`` is writable, docs/performance.md "Idle cores");
 - ``demo``: ``uuv-autopilot demo`` lock-stepped and ``--realtime`` (x5): missed cycles and wall
   time per path (its ``demo.json``).
 """
@@ -71,6 +74,7 @@ from autopilot.config import config_file
 from autopilot.core.output import AllocatedOutput
 from autopilot.link.decode import decode_measurements
 from autopilot.service.config import load_service_config
+from autopilot.service.cpu_latency import DEVICE as CPU_LATENCY_DEVICE
 from autopilot.service.wiring import build_autopilot
 from autopilot.telemetry.schema import StateSample, encode_state
 from autopilot.vehicle.model import wrap_angle_float
@@ -576,6 +580,25 @@ def _config(tmp: Path, name: str, **control: object) -> Path:
     return path
 
 
+Tuning = tuple[tuple[str, object], ...]
+"""``control`` keys set for one measurement beyond the bundled config (empty: as shipped)."""
+
+
+def tuning_label(tuning: Tuning) -> str:
+    """How a row names its tuning: ``SCHED_FIFO 50``, ``cpu_wake_latency 0 s``."""
+    return ", ".join(f"SCHED_FIFO {v}" if k == "realtime_priority" else f"{k} {v} s" for k, v in tuning)
+
+
+def tunings(realtime_priority: int, cpu_wake_latency: float | None) -> list[Tuning]:
+    """The tuned rows the command line asks for, each apart (their effects are told apart)."""
+    out: list[Tuning] = []
+    if realtime_priority:
+        out.append((("realtime_priority", realtime_priority),))
+    if cpu_wake_latency is not None:
+        out.append((("cpu_wake_latency", cpu_wake_latency),))
+    return out
+
+
 @dataclass(frozen=True)
 class RelayLatency:
     state_trigger: bool
@@ -583,26 +606,25 @@ class RelayLatency:
     unanswered: int
     p50_ms: float
     p99_ms: float
-    realtime_priority: int = 0
+    tuning: Tuning = ()
 
     @property
     def label(self) -> str:
         loop = "state-triggered" if self.state_trigger else "timer only (before)"
-        return f"{loop}, SCHED_FIFO {self.realtime_priority}" if self.realtime_priority else loop
+        return f"{loop}, {tuning_label(self.tuning)}" if self.tuning else loop
 
 
 def measure_relay_latency(state_trigger: bool, messages: int = 1000, settle: float = 4.0,
-                          realtime_priority: int = 0) -> RelayLatency:
+                          tuning: Tuning = ()) -> RelayLatency:
     """The SITL at real time, the relay, the service at 100 Hz (default streams): the latency of
-    at least ``messages`` ATTITUDEs after ``settle`` s (start-up); ``realtime_priority`` > 0 runs
-    the service's loop under SCHED_FIFO (``control.realtime_priority``)."""
+    at least ``messages`` ATTITUDEs after ``settle`` s (start-up); ``tuning``: ``control`` keys
+    set beyond the bundled config (SCHED_FIFO, the CPU wake-up latency request)."""
     tmp = Path(tempfile.mkdtemp(prefix="uuv-bench-relay-"))
     sitl, port = _sitl()
     relay = Relay(("127.0.0.1", port))
     seconds = settle + messages / 50.0 + 2.0
-    rt = {"realtime_priority": realtime_priority} if realtime_priority else {}
-    service = _service(_config(tmp, "relay", state_trigger=state_trigger, **rt), relay.port, tmp / "rec",
-                       seconds + 10.0)
+    service = _service(_config(tmp, "relay", state_trigger=state_trigger, **dict(tuning)), relay.port,
+                       tmp / "rec", seconds + 10.0)
     try:
         time.sleep(settle)
         relay.recording = True
@@ -618,8 +640,7 @@ def measure_relay_latency(state_trigger: bool, messages: int = 1000, settle: flo
             sitl.stdout.close()
     lat = np.asarray(relay.latencies) * 1e3
     shutil.rmtree(tmp, ignore_errors=True)
-    return RelayLatency(state_trigger, int(lat.size), relay.unanswered,
-                        *_p50_p99(lat), realtime_priority)
+    return RelayLatency(state_trigger, int(lat.size), relay.unanswered, *_p50_p99(lat), tuning)
 
 
 @dataclass(frozen=True)
@@ -629,7 +650,7 @@ class SitlRate:
     missed: int
     lateness_p50_ms: float
     lateness_p99_ms: float
-    realtime_priority: int = 0
+    tuning: Tuning = ()
 
     @property
     def missed_share(self) -> float:
@@ -637,15 +658,14 @@ class SitlRate:
 
 
 def measure_sitl_rate(rate: float = 1000.0, seconds: float = 10.0, settle: float = 4.0,
-                      realtime_priority: int = 0) -> SitlRate:
+                      tuning: Tuning = ()) -> SitlRate:
     """The service at ``rate`` Hz against the SITL at real time (not lock-stepped) for
     ``seconds`` s after ``settle``: missed cycles are the gaps in ``cycles.csv`` while engaged;
-    ``realtime_priority`` > 0: the loop under SCHED_FIFO (``control.realtime_priority``)."""
+    ``tuning``: ``control`` keys set beyond the bundled config."""
     tmp = Path(tempfile.mkdtemp(prefix="uuv-bench-1khz-"))
     sitl, port = _sitl()
-    rt = {"realtime_priority": realtime_priority} if realtime_priority else {}
-    service = _service(_config(tmp, f"rate{int(rate)}", rate=float(rate), **rt), port, tmp / "rec",
-                       settle + seconds)
+    service = _service(_config(tmp, f"rate{int(rate)}", rate=float(rate), **dict(tuning)), port,
+                       tmp / "rec", settle + seconds)
     try:
         service.wait(settle + seconds + 30.0)
     finally:
@@ -661,8 +681,7 @@ def measure_sitl_rate(rate: float = 1000.0, seconds: float = 10.0, settle: float
     t, late = t[keep], engaged["lateness_ms"][keep]
     missed = int(np.sum(np.maximum(0, np.round(np.diff(t) * rate) - 1))) if t.size > 1 else 0
     shutil.rmtree(tmp, ignore_errors=True)
-    return SitlRate(rate, int(t.size), missed,
-                    *_p50_p99(late), realtime_priority)
+    return SitlRate(rate, int(t.size), missed, *_p50_p99(late), tuning)
 
 
 @dataclass(frozen=True)
@@ -808,13 +827,13 @@ def format_issue12(latency: Sequence[RelayLatency], rate: SitlRate | Sequence[Si
         for r in latency:
             lines.append(f"| {r.label} | "
                          f"{r.messages} | {r.unanswered} | {r.p50_ms:.2f} | {r.p99_ms:.2f} |")
-        by = {r.state_trigger: r for r in latency if not r.realtime_priority}
+        by = {r.state_trigger: r for r in latency if not r.tuning}
         if True in by and False in by and by[True].p99_ms > 0:
             lines.append(f"\np99 timer / state-triggered: {by[False].p99_ms / by[True].p99_ms:.1f}x; "
                          f"p50: {by[False].p50_ms / max(by[True].p50_ms, 1e-9):.1f}x (target p99 < 1 ms)")
     rates = [] if rate is None else [rate] if isinstance(rate, SitlRate) else list(rate)
     for r1 in rates:
-        how = f", SCHED_FIFO {r1.realtime_priority}" if r1.realtime_priority else ""
+        how = f", {tuning_label(r1.tuning)}" if r1.tuning else ""
         lines.append(f"\nservice at {r1.rate_hz:.0f} Hz{how} against the SITL at real time: "
                      f"{r1.cycles} engaged cycles, {r1.missed} missed "
                      f"({100 * r1.missed_share:.2f} %, target < 1 %), lateness p50/p99 "
@@ -845,6 +864,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--realtime-priority", type=int, default=0,
                         help="also measure relay and 1khz with the loop under SCHED_FIFO at this "
                              "priority (control.realtime_priority; needs root); 0: not (default)")
+    parser.add_argument("--cpu-wake-latency", type=float, default=None, metavar="S",
+                        help="also measure relay and 1khz with this CPU wake-up latency request "
+                             "(control.cpu_wake_latency, s; needs root); default: 0 where "
+                             "/dev/cpu_dma_latency is writable, else not; -1: not")
     args = parser.parse_args(argv)
     only = {w.strip() for w in args.only.split(",") if w.strip()}
     if "sweep" in only:
@@ -856,12 +879,15 @@ def main(argv: list[str] | None = None) -> int:
               f"SITL CPU {100 * demo.sitl_cpu_share:.0f} %")
     answers = ([measure_answer_latency(trigger) for trigger in (False, True)]
                if "answer" in only else [])
-    rt = args.realtime_priority
+    wake = args.cpu_wake_latency
+    if wake is None:
+        wake = 0.0 if os.access(CPU_LATENCY_DEVICE, os.W_OK) else -1.0
+    tuned = tunings(args.realtime_priority, wake if wake >= 0.0 else None)
     latency = ([measure_relay_latency(trigger, args.messages) for trigger in (False, True)]
-               + ([measure_relay_latency(True, args.messages, realtime_priority=rt)] if rt else [])
+               + [measure_relay_latency(True, args.messages, tuning=t) for t in tuned]
                if "relay" in only else [])
-    rate = ([measure_sitl_rate(1000.0, max(args.seconds, 10.0))]
-            + ([measure_sitl_rate(1000.0, max(args.seconds, 10.0), realtime_priority=rt)] if rt else [])
+    khz = max(args.seconds, 10.0)
+    rate = ([measure_sitl_rate(1000.0, khz)] + [measure_sitl_rate(1000.0, khz, tuning=t) for t in tuned]
             if "1khz" in only else None)
     demos = ([measure_demo(lockstep, args.demo_duration) for lockstep in (True, False)]
              if "demo" in only else [])
