@@ -28,7 +28,7 @@ mavlink:
 control:
   rate: 100.0                     # Hz on the vehicle's clock
   state_trigger: true             # a cycle runs once the state crossing its deadline is in (the timer as fallback); false: timer only
-  state_spin: 0.002               # s: poll the socket this window around an expected state instead of sleeping (a warm CPU answers faster); 0 = off
+  state_spin: 0.002               # s: poll the socket this window around an expected state instead of sleeping (the datagram need not wait for a wake-up); 0 = off
   controller: BB+BSMC             # KIN+DYN: CB|BB + SMC|SAT|BSMC
   gains: controller.yaml          # relative to config/ (or an absolute path)
   estimator: estimator_vehicle.yaml   # tuned for a real vehicle; estimator.yaml has the paper's values

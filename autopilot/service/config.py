@@ -142,8 +142,8 @@ class ServiceConfig:
     timer only (the loop before issue 12, kept for comparison: ``sim.bench.service_loop``)."""
     state_spin: float = STATE_SPIN_S
     """``control.state_spin`` (s, local; 0 = off): the loop polls its socket for this window
-    around an expected state sample instead of sleeping through it, so the state -> setpoint
-    path starts on a warm CPU (``autopilot.service.scheduler``, "Warm for the state"); it costs
+    around an expected state sample instead of sleeping through it, so the datagram does not
+    wait for the loop's wake-up (``autopilot.service.scheduler``, "Poll for the state"); it costs
     up to the window's length in CPU per state sample. Off under ``realtime_priority`` (a
     SCHED_FIFO loop that polls would starve the core's ordinary processes)."""
     realtime_priority: int = 0

@@ -21,15 +21,16 @@ on what woke it. Two things can wake it (both counted in :class:`LoopStats`):
   cycle in seventy to the timer (issue 12, the relay's p99). A silent vehicle still gets its
   cycles (neutral setpoints, the watchdog), on time.
 
-**Warm for the state** (``control.state_spin``, the spin window, s): the loop sleeps until a
+**Poll for the state** (``control.state_spin``, the spin window, s): the loop sleeps until a
 quarter of the window before the expected state's moment, then polls the socket (yielding the CPU
 between polls, never blocking) until the state has been handled or the window has passed, and
-only then sleeps out the rest of the grace. A process woken from sleep by the datagram runs its
-first few hundred microseconds several times slower than a warm one (measured here: parsing a
-state datagram 31 us back to back, 43 us after a 5 ms spin, 125 us after a 5 ms sleep; a
-virtual CPU that halts loses its caches), and that start is exactly the state -> setpoint path.
-The window costs about its length in CPU per state sample (2 ms at 50 Hz: 10 % of a core at
-most, a few % in practice, since the state usually lands early in it); 0 turns it off.
+only then sleeps out the rest of the grace. The datagram is then handled the moment it lands,
+not after the loop's wake-up (p99 1.63 against 1.95 ms through the relay, issue 12). It does not
+make the work faster: a core that went idle runs the next milliseconds 2-3 times slower on our
+machines whether or not the loop polls after it woke (docs/performance.md, "Idle cores"; what
+helps there is ``control.cpu_wake_latency``). The window costs about its length in CPU per state
+sample (2 ms at 50 Hz: 10 % of a core at most, a few % in practice, since the state usually lands
+early in it); 0 turns it off.
 
 Periods, graces and the early limit are vehicle seconds, turned into local ones at the clock's
 rate (a SITL at ``--speed 5`` has a fifth of the local time for each).
@@ -126,7 +127,7 @@ MAX_DRAIN_YIELDS = 64
 """At most this many event-loop turns to read datagrams already waiting before a cycle."""
 
 STATE_SPIN_S = 0.002
-"""The default ``control.state_spin`` window (local s): module doc, "Warm for the state"."""
+"""The default ``control.state_spin`` window (local s): module doc, "Poll for the state"."""
 
 STATE_SPIN_LEAD = 0.25
 """The spin for an expected state starts this share of the window before its moment."""
