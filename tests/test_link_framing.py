@@ -1,4 +1,5 @@
-"""The endpoint's framing of whole MAVLink 2 datagrams against pymavlink's own parser.
+"""The endpoint's inbound handling: its framing of whole MAVLink 2 datagrams against pymavlink's
+own parser, and where the messages go.
 
 ``MavlinkEndpoint`` frames a datagram made of whole MAVLink 2 packets from their headers and hands
 each packet to pymavlink's ``decode``; anything else goes to pymavlink's byte-at-a-time parser.
@@ -161,3 +162,20 @@ def test_irregular_datagrams_go_to_the_parser() -> None:
     v1 = state_messages(0)[0].pack(mav, force_mavlink1=True)
     for data in (good[:-1], b"\x00" + good, good + b"\x00", v1, good + good[:5]):
         assert fast._whole_packets(data) is None, data
+
+
+def test_an_endpoint_with_a_callback_hands_over_every_message_and_queues_none() -> None:
+    """The service reads its messages from the callback: a queue beside it would fill and then
+    count every later message as dropped."""
+    got: list[Any] = []
+    ep = MavlinkEndpoint(LinkSettings("udpout:127.0.0.1:14550", queue_size=8), on_message=got.append)
+    mav = packer(VEHICLE, None)
+    for k in range(20):
+        ep.datagram_received(state_messages(k)[0].pack(mav), PEER)
+    assert len(got) == 20 and ep.drain() == []
+    assert ep.counters.queue_dropped == 0 and ep.counters.packets_in == 20
+    queued = MavlinkEndpoint(LinkSettings("udpout:127.0.0.1:14550", queue_size=8))
+    for k in range(20):
+        queued.datagram_received(state_messages(k)[0].pack(mav), PEER)
+    assert [m.time_boot_ms for m in queued.drain()] == [1000 + 20 * k for k in range(12, 20)]
+    assert queued.counters.queue_dropped == 12

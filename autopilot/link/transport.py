@@ -20,11 +20,13 @@ What is received is filtered, in order, and every drop is counted (:class:`LinkC
    warning, and dropped (a datagram that is one such packet is dropped on its header alone,
    before the CRC and the parse, so a flood from another system is cheap).
 
-Accepted messages go to an optional callback (called on the event loop thread; a second one,
-``on_datagram``, once a datagram's messages have all been handled) and to a bounded
+Accepted messages go to the callback when one is given (called on the event loop thread; a
+second one, ``on_datagram``, once a datagram's messages have all been handled), else to a bounded
 queue (:meth:`MavlinkEndpoint.recv` or :meth:`MavlinkEndpoint.drain`; when full, the oldest
-message is dropped and counted). Every accepted inbound packet and every outbound packet can be
-recorded in a .tlog (``recorder``); refused packets are only counted.
+message is dropped and counted). One consumer or the other: a queue beside a callback would fill
+with what nobody reads and count every later message as dropped. Every accepted inbound packet
+and every outbound packet can be recorded in a .tlog (``recorder``); refused packets are only
+counted.
 
 Without signing, the source sysid is only a claim: anyone who can reach the port can pretend to
 be the vehicle (and, for udpin, become the address we answer). Configure signing where that
@@ -482,17 +484,18 @@ class MavlinkEndpoint(asyncio.DatagramProtocol):
         if self.address.mode == "udpin":
             self._peer = addr
             self._peer_heard = time.monotonic()
-        if len(self._queue) >= self.settings.queue_size:
-            self._queue.popleft()
-            c.queue_dropped += 1
-        self._queue.append(msg)
-        self._queue_event.set()
         if self.on_message is not None:
             try:
                 self.on_message(msg)
             except Exception:
                 c.callback_errors += 1
                 log.exception("MAVLink message callback failed on %s", name)
+            return
+        if len(self._queue) >= self.settings.queue_size:
+            self._queue.popleft()
+            c.queue_dropped += 1
+        self._queue.append(msg)
+        self._queue_event.set()
 
     def _count_bad(self, msg: MAVLinkMessage) -> None:
         c = self.counters
