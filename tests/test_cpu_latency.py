@@ -8,6 +8,7 @@ import struct
 from pathlib import Path
 
 import pytest
+from conftest import service_config, wait_until
 
 from autopilot.service.config import load_service_config
 from autopilot.service.cpu_latency import DEVICE, CpuLatencyRequest, current_target_us
@@ -60,3 +61,24 @@ def test_the_kernel_holds_the_request_until_it_is_closed() -> None:
         request.close()
     after = current_target_us()
     assert after is not None and (after > 3 or before <= 3)
+
+
+@pytest.mark.integration
+@pytest.mark.timeout(60)
+@pytest.mark.skipif(not os.access(DEVICE, os.W_OK), reason="needs root and /dev/cpu_dma_latency")
+def test_the_service_holds_the_request_while_it_runs_and_withdraws_it_at_the_end(run_service) -> None:
+    config = service_config({"control.cpu_wake_latency": 4e-6, "telemetry.enabled": False})
+    running = run_service(config, duration=2.0)
+    wait_until(lambda: running.service.cpu_wake_request is not None, 15.0, "the request")
+    request = running.service.cpu_wake_request
+    assert request is not None and request.held and request.latency_us == 4
+    target = current_target_us()
+    assert target is not None and target <= 4
+    assert running.stop(15.0)
+    assert not request.held and running.service.cpu_wake_request is None
+
+
+def test_without_the_key_the_service_asks_nothing(run_service) -> None:
+    running = run_service(service_config({"telemetry.enabled": False}), duration=0.5)
+    assert running.stop(15.0)
+    assert running.service.cpu_wake_request is None

@@ -118,6 +118,12 @@ class CompanionService:
         return self.core.mode
 
     @property
+    def cpu_wake_request(self) -> CpuLatencyRequest | None:
+        """The CPU wake-up latency request held while running (``control.cpu_wake_latency``;
+        None when off, refused, or not running)."""
+        return self._cpu_latency
+
+    @property
     def paused(self) -> bool:
         """The operator's pause is in force (in the core)."""
         return self.core.paused
