@@ -170,17 +170,24 @@ def test_demo_parser_lists_the_sensor_models_without_importing_the_estimator() -
 def test_stop_all_signals_every_process_at_once_and_kills_the_stubborn(tmp_path: Path) -> None:
     from sim.processes import stop_all_popen
 
-    polite = [subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)"]) for _ in range(2)]
+    sleeper = "import time; print('ready', flush=True); time.sleep(60)"
+    polite = [subprocess.Popen([sys.executable, "-c", sleeper], stdout=subprocess.PIPE, text=True)
+              for _ in range(2)]
     stubborn = subprocess.Popen([sys.executable, "-c",
                                  "import signal, sys, time; signal.signal(signal.SIGINT, signal.SIG_IGN); "
                                  "print('ready', flush=True); time.sleep(60)"], stdout=subprocess.PIPE,
                                 text=True)
-    assert stubborn.stdout is not None and stubborn.stdout.readline().strip() == "ready"
-    time.sleep(0.3)     # the polite ones are past start-up, so SIGINT raises KeyboardInterrupt there
-    codes = stop_all_popen([*polite, stubborn], timeout=1.0)
+    # every one past start-up (a fixed sleep was not, on a loaded machine): SIGINT then raises
+    # KeyboardInterrupt in the polite ones
+    for proc in (*polite, stubborn):
+        assert proc.stdout is not None and proc.stdout.readline().strip() == "ready"
+    codes = stop_all_popen([*polite, stubborn], timeout=2.0)
     assert all(c in (1, -2) for c in codes[:2])  # KeyboardInterrupt (-2: re-raised as SIGINT)
     assert codes[2] == -9                        # SIGKILL after the time-out
     assert all(p.poll() is not None for p in polite) and stubborn.poll() is not None
+    for proc in (*polite, stubborn):
+        assert proc.stdout is not None
+        proc.stdout.close()
 
 
 @pytest.mark.integration
