@@ -44,7 +44,7 @@ HEAVE_RATE = "heave_rate"
 KINDS = (PRESSURE, DEPTH, HEAVE_RATE)
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, init=False)
 class DepthMeasurement:
     """One vertical measurement: ``kind`` in :data:`KINDS`, ``t`` (s, vehicle clock), ``value``
     (Pa for ``pressure``, m NED down for ``depth``, m/s NED down for ``heave_rate``), and an
@@ -55,6 +55,12 @@ class DepthMeasurement:
     value: float
     variance: float | None = None
     source: str = ""
+
+    def __init__(self, kind: str, t: float, value: float, variance: float | None = None,
+                 source: str = "") -> None:
+        # the frozen __init__'s work in one step, as Measurement does (two per position message)
+        d = self.__dict__
+        d["kind"], d["t"], d["value"], d["variance"], d["source"] = kind, t, value, variance, source
 
 
 @dataclass(frozen=True)

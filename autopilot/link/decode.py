@@ -26,8 +26,8 @@ nothing here raises on what came off the wire.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
+from math import isfinite
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
@@ -40,14 +40,21 @@ BODY_VELOCITY_FRAMES = frozenset({mavlink2.MAV_FRAME_BODY_FRD, mavlink2.MAV_FRAM
 _VEHICLE_TYPES_NOT = frozenset({mavlink2.MAV_TYPE_GCS, mavlink2.MAV_TYPE_ONBOARD_CONTROLLER})
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, init=False)
 class Decoded:
     """The measurements one message gave, and why any of its fields were rejected."""
 
-    measurements: tuple[Measurement, ...] = ()
-    rejected: tuple[str, ...] = ()
-    vertical: tuple[DepthMeasurement, ...] = ()
+    measurements: tuple[Measurement, ...]
+    rejected: tuple[str, ...]
+    vertical: tuple[DepthMeasurement, ...]
     """Depth, heave rate and pressure for the depth filter (module docstring)."""
+
+    def __init__(self, measurements: tuple[Measurement, ...] = (), rejected: tuple[str, ...] = (),
+                 vertical: tuple[DepthMeasurement, ...] = ()) -> None:
+        # the frozen __init__'s work (one object.__setattr__ per field) in one step, as
+        # Measurement does: one is built per state message, several per cycle
+        d = self.__dict__
+        d["measurements"], d["rejected"], d["vertical"] = measurements, rejected, vertical
 
 
 @dataclass(frozen=True)
@@ -66,21 +73,20 @@ class VehicleStatus:
 EMPTY = Decoded()
 
 
-def _finite(*values: float) -> bool:
-    return all(math.isfinite(v) for v in values)
-
-
 def _source(msg: mavlink2.MAVLink_message) -> str:
     return f"{msg.get_type()}:{msg.get_srcSystem()}"
 
 
 def _vertical_of_local_position(msg: mavlink2.MAVLink_local_position_ned_message, t: float,
                                 src: str) -> tuple[DepthMeasurement, ...]:
+    z, vz = float(msg.z), float(msg.vz)
+    if isfinite(z) and isfinite(vz):   # the usual case
+        return (DepthMeasurement(DEPTH, t, z, None, src), DepthMeasurement(HEAVE_RATE, t, vz, None, src))
     out = []
-    if _finite(msg.z):
-        out.append(DepthMeasurement(DEPTH, t, float(msg.z), source=src))
-    if _finite(msg.vz):
-        out.append(DepthMeasurement(HEAVE_RATE, t, float(msg.vz), source=src))
+    if isfinite(z):
+        out.append(DepthMeasurement(DEPTH, t, z, None, src))
+    if isfinite(vz):
+        out.append(DepthMeasurement(HEAVE_RATE, t, vz, None, src))
     return tuple(out)
 
 
@@ -90,7 +96,7 @@ def decode_local_position_ned(msg: mavlink2.MAVLink_local_position_ned_message) 
     t = msg.time_boot_ms / 1000.0
     src = _source(msg)
     vertical = _vertical_of_local_position(msg, t, src)
-    if not _finite(msg.x, msg.y):
+    if not (isfinite(msg.x) and isfinite(msg.y)):
         return Decoded(rejected=(f"{src}: non-finite position x={msg.x!r} y={msg.y!r}",), vertical=vertical)
     return Decoded((Measurement.of(MeasurementKind.POSITION, t, msg.x, msg.y, source=src),),
                    vertical=vertical)
@@ -98,7 +104,7 @@ def decode_local_position_ned(msg: mavlink2.MAVLink_local_position_ned_message) 
 
 def decode_scaled_pressure2(msg: mavlink2.MAVLink_scaled_pressure2_message) -> Decoded:
     """SCALED_PRESSURE2 -> a ``pressure`` vertical measurement (Pa, absolute) at time_boot_ms."""
-    if not _finite(msg.press_abs):
+    if not isfinite(msg.press_abs):
         return Decoded(rejected=(f"{_source(msg)}: non-finite press_abs {msg.press_abs!r}",))
     return Decoded(vertical=(DepthMeasurement(PRESSURE, msg.time_boot_ms / 1000.0,
                                               float(msg.press_abs) * HPA, source=_source(msg)),))
@@ -110,11 +116,11 @@ def decode_attitude(msg: mavlink2.MAVLink_attitude_message) -> Decoded:
     src = _source(msg)
     out: list[Measurement] = []
     rejected: list[str] = []
-    if _finite(msg.yaw):
+    if isfinite(msg.yaw):
         out.append(Measurement.of(MeasurementKind.HEADING, t, wrap_angle_float(msg.yaw), source=src))
     else:
         rejected.append(f"{src}: non-finite yaw {msg.yaw!r}")
-    if _finite(msg.yawspeed):
+    if isfinite(msg.yawspeed):
         out.append(Measurement.of(MeasurementKind.YAW_RATE, t, msg.yawspeed, source=src))
     else:
         rejected.append(f"{src}: non-finite yawspeed {msg.yawspeed!r}")
@@ -127,7 +133,7 @@ def _velocity_variance(msg: mavlink2.MAVLink_odometry_message) -> tuple[float, f
     if len(cov) < 7:
         return None
     vx, vy = float(cov[0]), float(cov[6])
-    return (vx, vy) if _finite(vx, vy) and vx > 0 and vy > 0 else None
+    return (vx, vy) if isfinite(vx) and isfinite(vy) and vx > 0 and vy > 0 else None
 
 
 def decode_odometry(msg: mavlink2.MAVLink_odometry_message) -> Decoded:
@@ -138,13 +144,13 @@ def decode_odometry(msg: mavlink2.MAVLink_odometry_message) -> Decoded:
     rejected: list[str] = []
     if msg.child_frame_id not in BODY_VELOCITY_FRAMES:
         rejected.append(f"{src}: velocity frame (child_frame_id) {msg.child_frame_id} is not body-fixed")
-    elif not _finite(msg.vx, msg.vy):
+    elif not (isfinite(msg.vx) and isfinite(msg.vy)):
         rejected.append(f"{src}: non-finite velocity vx={msg.vx!r} vy={msg.vy!r}")
     else:
         variance = _velocity_variance(msg)
         out.append(Measurement.of(MeasurementKind.BODY_VELOCITY, t, msg.vx, msg.vy,
                                   variance=variance, source=src))
-    if _finite(msg.yawspeed):
+    if isfinite(msg.yawspeed):
         out.append(Measurement.of(MeasurementKind.YAW_RATE, t, msg.yawspeed, source=src))
     else:
         rejected.append(f"{src}: non-finite yawspeed {msg.yawspeed!r}")
