@@ -74,6 +74,7 @@ def test_the_service_holds_the_request_while_it_runs_and_withdraws_it_at_the_end
     assert request is not None and request.held and request.latency_us == 4
     target = current_target_us()
     assert target is not None and target <= 4
+    assert running.service.status(0.0).loop["cpu_wake_latency_s"] == pytest.approx(4e-6)  # operators see it
     assert running.stop(15.0)
     assert not request.held and running.service.cpu_wake_request is None
 
@@ -82,3 +83,4 @@ def test_without_the_key_the_service_asks_nothing(run_service) -> None:
     running = run_service(service_config({"telemetry.enabled": False}), duration=0.5)
     assert running.stop(15.0)
     assert running.service.cpu_wake_request is None
+    assert "cpu_wake_latency_s" not in running.service.status(0.0).loop

@@ -322,6 +322,8 @@ class CompanionService:
         loop["rate_hz"] = self.config.rate
         loop["clock_rate"] = self.clock.rate
         loop["mission_progress"] = (core.mission.progress(t) if core.mission.engaged else 0.0)
+        if self._cpu_latency is not None:   # control.cpu_wake_latency in force (s)
+            loop["cpu_wake_latency_s"] = self._cpu_latency.latency_us * 1e-6
         loop.update({f"stream_{name}_hz": hz  # measured, vehicle clock (autopilot.service.streams)
                      for name, hz in self.session.stream_rates(time.monotonic()).items()})
         vehicle = self.session.vehicle
