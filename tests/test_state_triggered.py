@@ -266,17 +266,17 @@ def test_the_spin_window_brackets_the_expected_state_and_ends_with_the_grace() -
         sched.state("ATTITUDE", 0.005 + 0.02 * k, 0.0)
     moment = clock.local_time(0.205)
     end = clock.local_time(0.20) + sched.state_grace(0.20)
-    start, stop = sched._spin_window(0.20, end)
+    start, stop = sched._spin_window(sched._awaited_stamp(0.20), end)
     assert start == pytest.approx(moment - 0.0005) and stop == pytest.approx(moment + 0.0015)
-    assert sched._spin_window(0.20, moment) == pytest.approx((moment - 0.0005, moment))
-    assert sched._spin_window(0.21, end) is None   # no state due in that period
+    assert sched._spin_window(sched._awaited_stamp(0.20), moment) == pytest.approx((moment - 0.0005, moment))
+    assert sched._spin_window(sched._awaited_stamp(0.21), end) is None   # no state due in that period
     off = ControlScheduler(clock, PERIOD, LoopStats())
     off.inbound_pending = lambda: False
-    assert off._spin_window(0.20, end) is None
+    assert off._spin_window(off._awaited_stamp(0.20), end) is None
     with pytest.raises(ValueError, match="state_spin"):
         ControlScheduler(clock, PERIOD, LoopStats(), state_spin=-1.0)
     sched.no_spin()   # under SCHED_FIFO: a poll would starve the core's ordinary processes
-    assert sched._spin_window(0.20, end) is None and sched.lockstep_spin == 0.0
+    assert sched._spin_window(sched._awaited_stamp(0.20), end) is None and sched.lockstep_spin == 0.0
 
 
 class _Pending:

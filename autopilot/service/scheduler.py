@@ -398,7 +398,14 @@ class ControlScheduler:
         """How long (vehicle s) past ``t``'s deadline the timer waits for the state sample expected
         in the cycle's period (0 when none is): until ``STATE_WAIT_FRACTION`` of a period past
         its stamp, at most ``STATE_WAIT_MAX_FRACTION`` of a period."""
-        stamp = self.expected_stamp(t) if self.state_trigger else None
+        return self._grace(t, self._awaited_stamp(t))
+
+    def _awaited_stamp(self, t: float) -> float | None:
+        """The expected stamp the timer waits for in ``t``'s period (None: none, or timer only)."""
+        return self.expected_stamp(t) if self.state_trigger else None
+
+    def _grace(self, t: float, stamp: float | None) -> float:
+        """:meth:`state_grace` for the awaited ``stamp`` (vehicle s) already predicted."""
         if stamp is None:
             return 0.0
         period = self.period
@@ -437,15 +444,13 @@ class ControlScheduler:
         return not (self._crossed(t) or self._ran_direct is not None
                     or self._direct_error is not None or self._stopped())
 
-    def _spin_window(self, t: float, end: float) -> tuple[float, float] | None:
-        """The local moments (s) between which to poll for the state expected in ``t``'s period
-        (``state_spin``: from ``STATE_SPIN_LEAD`` of the window before its moment), ending at the
-        grace's ``end`` at the latest; None when no state is expected or the spin is off."""
+    def _spin_window(self, stamp: float | None, end: float) -> tuple[float, float] | None:
+        """The local moments (s) between which to poll for the state awaited at ``stamp``
+        (vehicle s, :meth:`_awaited_stamp`; ``state_spin``: from ``STATE_SPIN_LEAD`` of the window
+        before its moment), ending at the grace's ``end`` at the latest; None when no state is
+        awaited or the spin is off."""
         window = self.state_spin
-        if window <= 0.0 or self.inbound_pending is None or not self.state_trigger:
-            return None
-        stamp = self.expected_stamp(t)
-        if stamp is None:
+        if window <= 0.0 or self.inbound_pending is None or stamp is None:
             return None
         start = self.clock.local_time(stamp) - STATE_SPIN_LEAD * window
         stop = min(start + window, end)
@@ -588,9 +593,9 @@ class ControlScheduler:
         if self._crossed(t_next):
             await asyncio.sleep(0)
         else:
-            grace = self._local(self.state_grace(t_next))
-            end = deadline + grace
-            spin = self._spin_window(t_next, end)
+            stamp = self._awaited_stamp(t_next)
+            end = deadline + self._local(self._grace(t_next, stamp))
+            spin = self._spin_window(stamp, end)
             if spin is not None:
                 if spin[0] > time.monotonic():
                     await self._wait(t_next, spin[0])
