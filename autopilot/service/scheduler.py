@@ -458,16 +458,29 @@ class ControlScheduler:
 
     async def _spin(self, t: float, until: float) -> None:
         """Poll the socket until the state (in lockstep: the step) crossing ``t`` has been
-        handled (a datagram may run the cycle meanwhile: :meth:`datagram_done`) or local
-        ``until``; the CPU is yielded between polls, and the event loop turns whenever a datagram
-        waits. Both spins, for an expected state and for the lock-stepped SITL's step."""
+        handled or local ``until``; the CPU is yielded between polls, and the event loop turns
+        whenever a datagram waits. With the datagram hook (:meth:`datagram_done`) the spin lasts
+        until a datagram has run the cycle: the crossing state's datagram, or the last of those
+        waiting behind it. Both spins, for an expected state and for the lock-stepped SITL's
+        step."""
         pending = self.inbound_pending
         assert pending is not None
         self._target = t
+        direct = self._direct_wait
         try:
-            while self._waiting_on(t) and time.monotonic() < until:
+            while time.monotonic() < until:
+                if self._ran_direct is not None or self._direct_error is not None or self._stopped():
+                    break
+                crossed = self._crossed(t)
+                if crossed and not direct:
+                    break
                 if pending():
-                    await asyncio.sleep(0)   # the loop reads it (and may run the cycle from it)
+                    # the loop reads it; once the state has crossed ``t``, the datagrams of the
+                    # same instant still waiting are read too, and the last one runs the cycle
+                    # (datagram_done), as it does when the loop sleeps instead of polling
+                    await asyncio.sleep(0)
+                elif crossed:
+                    break   # the datagram did not run it (too early): the loop task decides
                 else:
                     os.sched_yield()
         finally:
