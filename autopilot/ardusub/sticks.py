@@ -135,11 +135,6 @@ def axis_pwm(value: int, p: StickParams) -> int:
     return _trunc_pwm(value * MANUAL_RPY_SCALE * p.gain + PWM_NEUTRAL)
 
 
-def yaw_pwm(r: int, p: StickParams) -> int:
-    """ch4 (us) for MANUAL_CONTROL ``r`` (+-1000): :func:`axis_pwm`."""
-    return axis_pwm(r, p)
-
-
 # --------------------------------------------------------------- PWM -> control values
 def throttle_control(pwm: int, p: StickParams) -> int:
     """``pwm_to_range_dz``: the throttle channel's control value 0..1000 for ``pwm`` (us)."""
@@ -202,7 +197,7 @@ def climb_rate_for_manual_z(z: int, p: StickParams) -> float:
 
 def yaw_rate_for_manual_r(r: int, p: StickParams) -> float:
     """STABILIZE / ALT_HOLD: the yaw-rate target (rad/s) ArduSub takes from MANUAL_CONTROL r."""
-    return yaw_rate_rad(yaw_angle(yaw_pwm(r, p), p), p)
+    return yaw_rate_rad(yaw_angle(axis_pwm(r, p), p), p)
 
 
 def manual_throttle(z: int, p: StickParams) -> float:
@@ -287,7 +282,6 @@ __all__ = [
     "throttle_control_mid",
     "throttle_pwm",
     "yaw_angle",
-    "yaw_pwm",
     "yaw_rate_for_manual_r",
     "yaw_rate_rad",
 ]

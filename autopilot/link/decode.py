@@ -80,8 +80,6 @@ def _source(msg: mavlink2.MAVLink_message) -> str:
 def _vertical_of_local_position(msg: mavlink2.MAVLink_local_position_ned_message, t: float,
                                 src: str) -> tuple[DepthMeasurement, ...]:
     z, vz = float(msg.z), float(msg.vz)
-    if isfinite(z) and isfinite(vz):   # the usual case
-        return (DepthMeasurement(DEPTH, t, z, None, src), DepthMeasurement(HEAVE_RATE, t, vz, None, src))
     out = []
     if isfinite(z):
         out.append(DepthMeasurement(DEPTH, t, z, None, src))
