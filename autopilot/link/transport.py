@@ -72,6 +72,13 @@ MessageCallback = Callable[[MAVLinkMessage], None]
 
 _MARKERS = (mavlink2.PROTOCOL_MARKER_V2, mavlink2.PROTOCOL_MARKER_V1)
 _V2_MIN_PACKET = mavlink2.HEADER_LEN_V2 + 2   # header and CRC: a MAVLink 2 packet of no payload
+
+
+def _v2_packet_size(data: bytes, i: int) -> int:
+    """The length (bytes) of the MAVLink 2 packet whose header starts at ``data[i]`` (payload
+    length, header, CRC, and the signature when its incompat flag says signed)."""
+    signed = data[i + 2] & mavlink2.MAVLINK_IFLAG_SIGNED
+    return _V2_MIN_PACKET + data[i + 1] + (mavlink2.MAVLINK_SIGNATURE_BLOCK_LEN if signed else 0)
 _WARN_INTERVAL_S = 5.0
 
 
@@ -393,8 +400,7 @@ class MavlinkEndpoint(asyncio.DatagramProtocol):
             flags = data[i + 2]
             if flags & ~mavlink2.MAVLINK_IFLAG_SIGNED:
                 return None
-            size = _V2_MIN_PACKET + data[i + 1] + (
-                mavlink2.MAVLINK_SIGNATURE_BLOCK_LEN if flags else 0)
+            size = _v2_packet_size(data, i)
             if i + size > end:
                 return None
             bounds.append((i, i + size))
@@ -442,7 +448,7 @@ class MavlinkEndpoint(asyncio.DatagramProtocol):
         if data[0] == mavlink2.PROTOCOL_MARKER_V2:
             if len(data) < 10:
                 return False
-            size = 12 + data[1] + (13 if data[2] & mavlink2.MAVLINK_IFLAG_SIGNED else 0)
+            size = _v2_packet_size(data, 0)
             sysid = data[5]
         else:
             if len(data) < 6:
